@@ -1,0 +1,1 @@
+"""Environments: ready-made problems for the paper's tasks."""

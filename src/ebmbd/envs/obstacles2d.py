@@ -1,0 +1,134 @@
+"""The paper's 2D obstacle-avoidance task (§V-A).
+
+Dynamics ξ_{t+1} = ξ_t + step · sigmoid(0.1‖u‖) · u/‖u‖ (u = 0: no motion),
+step = 0.3. Cost, exactly as the authors compute it:
+
+    J = Σ_{t=0}^{H-2} (‖ξ_{t+1} - ξ_r‖ + 0.1‖u_t‖) + 20‖ξ_H - ξ_r‖,
+
+i.e. the stage cost is evaluated on the state *after* each action and summed
+over the first H-1 actions, then the terminal cost on ξ_H. g is the signed
+distance to the nearest circle, checked at every state ξ_0..ξ_H. Deviation
+from the authors' code: they skip ξ_H in the constraint; we check it, so a
+"feasible" trajectory here is collision-free end to end.
+
+Decision variables are scaled: u = y / 5 (``action_scale``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ebmbd.problems import TrajectoryProblem
+
+GRID_X = tuple(float(x) for x in range(-6, 9, 2))
+GRID_Y = tuple(float(y) for y in range(-6, 5, 2))
+
+
+def grid_circles(radius: float = 0.8) -> np.ndarray:
+    """The paper's 48 circles, (48, 3) rows of (cx, cy, r), on x ∈ {-6..8}, y ∈ {-6..4}."""
+    return np.array([(x, y, radius) for y in GRID_Y for x in GRID_X], dtype=np.float64)
+
+
+def step_length(u: jnp.ndarray, step_size: float) -> jnp.ndarray:
+    """Displacement step·sigmoid(0.1‖u‖)·u/‖u‖, with a NaN-free gradient at u = 0."""
+    sq = jnp.sum(u * u)
+    nonzero = sq > 0
+    norm = jnp.sqrt(jnp.where(nonzero, sq, 1.0))
+    direction = jnp.where(nonzero, u / norm, 0.0)
+    return step_size * jax.nn.sigmoid(0.1 * jnp.where(nonzero, norm, 0.0)) * direction
+
+
+def _norm(v):
+    """‖v‖ with a finite gradient at 0."""
+    sq = jnp.sum(v * v)
+    return jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)
+
+
+def circle_distance(circles: jnp.ndarray):
+    """Signed distance to the nearest circle; ``circles`` is (M, 3) of (cx, cy, r)."""
+    cx, cy, r = circles[:, 0], circles[:, 1], circles[:, 2]
+
+    def g(x):
+        d = jnp.sqrt((x[0] - cx) ** 2 + (x[1] - cy) ** 2) - r
+        return jnp.min(d)
+
+    return g
+
+
+def problem(
+    radius: float = 0.8,
+    start: Sequence[float] = (-1.0, -2.0),
+    target: Sequence[float] = (5.0, 3.0),
+    horizon: int = 70,
+    circles: Sequence[Sequence[float]] | np.ndarray | None = None,
+    step_size: float = 0.3,
+    action_scale: float = 5.0,
+) -> TrajectoryProblem:
+    """The 2D task. ``circles`` (rows of cx, cy, r) replaces the default grid of ``radius``."""
+    if circles is None:
+        if not radius > 0:
+            raise ValueError(f"radius must be positive, got {radius}")
+        circles = grid_circles(radius)
+    circles = np.asarray(circles, dtype=np.float64)
+    if circles.ndim != 2 or circles.shape[1] != 3 or circles.shape[0] == 0:
+        raise ValueError(
+            f"circles must be a non-empty (M, 3) array of (cx, cy, r), got {circles.shape}"
+        )
+    if np.any(circles[:, 2] <= 0):
+        raise ValueError("every circle radius must be positive")
+    start = np.asarray(start, dtype=np.float64)
+    target_arr = np.asarray(target, dtype=np.float64)
+    for nm, v in (("start", start), ("target", target_arr)):
+        if v.shape != (2,):
+            raise ValueError(f"{nm} must be a 2-D point (x, y), got shape {v.shape}")
+    tgt = jnp.asarray(target_arr, jnp.float32)
+
+    def dynamics(x, u):
+        return x + step_length(u, step_size)
+
+    def stage_cost(x, u):
+        return _norm(x - tgt) + 0.1 * _norm(u)
+
+    def terminal_cost(x):
+        return 20.0 * _norm(x - tgt)
+
+    def trajectory_cost(states, actions):
+        stage = jax.vmap(stage_cost)(states[1:-1], actions[:-1])
+        return jnp.sum(stage) + terminal_cost(states[-1])
+
+    return TrajectoryProblem(
+        dynamics=dynamics,
+        stage_cost=stage_cost,
+        terminal_cost=terminal_cost,
+        constraint=circle_distance(jnp.asarray(circles, jnp.float32)),
+        x0=start,
+        horizon=horizon,
+        action_dim=2,
+        action_scale=action_scale,
+        trajectory_cost=trajectory_cost,
+        name="obstacles2d",
+        info={"circles": circles, "start": start, "target": target_arr, "radius": radius},
+    )
+
+
+def final_distance(states: np.ndarray, target: Sequence[float] = (5.0, 3.0)) -> np.ndarray:
+    """‖ξ_H - ξ_r‖ at the last state; ``states`` (..., H+1, 2)."""
+    return np.linalg.norm(np.asarray(states)[..., -1, :] - np.asarray(target), axis=-1)
+
+
+def methods() -> dict:
+    """The configured methods of the paper's Table I."""
+    from ebmbd.barriers import EmergingBarrier
+    from ebmbd.methods import DPCCMBD, EBMBD, MBD, ProjectedMBD
+
+    common = dict(num_samples=350, num_steps=100, temperature=0.01)
+    return {
+        "mbd": MBD(**common),
+        "eb-mbd": EBMBD(**common, barrier=EmergingBarrier(c_max=0.8, kappa=0.31, mu=1.0)),
+        "projected-mbd": ProjectedMBD(**common),
+        "dpcc-mbd": DPCCMBD(**common),
+    }

@@ -1,0 +1,90 @@
+"""The contract every method implements, hydrax-style.
+
+The solver (``ebmbd.solver``) owns the loop: it draws keys, calls the
+problem's batch evaluator, sanitises NaNs, records the history, tracks the
+best feasible sample and applies the output rule. A method only implements
+four small, pure hooks over its own immutable state pytree:
+
+* ``init(shape, key) -> state``
+* ``sample(state, k, key, shape) -> samples``  (N, *shape)
+* ``update(state, k, samples, evaluation, problem) -> state``
+* ``iterate(state) -> decision``  (*shape), the method's current answer
+
+plus two optional ones, ``relaxation(state, k) -> (offset c_s, hardness μ_s)``
+and ``alive(state, k, evaluation) -> (N,) bool``. ``k = 0..num_steps-1`` counts
+reverse steps from the first.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import jax.numpy as jnp
+
+from ebmbd.barriers import aggregate_margin
+from ebmbd.problems import Evaluation
+
+
+def positive_int(name: str, value) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+
+
+def positive_float(name: str, value) -> None:
+    try:
+        ok = float(value) > 0 and float(value) < float("inf")
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+
+
+def feasible_mask(evaluation: Evaluation) -> jnp.ndarray:
+    """(N,) True where every constraint entry is >= 0 and the cost is finite."""
+    return (aggregate_margin(evaluation.constraints) >= 0) & jnp.isfinite(evaluation.cost)
+
+
+@dataclass(frozen=True)
+class Method:
+    """Base class: sample counts shared by every sampling method.
+
+    Attributes:
+        num_samples: N, samples per step.
+        num_steps: S, number of iterations (reverse diffusion steps).
+        fallback_window: fraction of the last steps whose best feasible sample is
+            returned when the final iterate is infeasible (see ``ebmbd.solve``).
+    """
+
+    num_samples: int = 350
+    num_steps: int = 100
+    fallback_window: float = 0.1
+
+    name: ClassVar[str] = "method"
+    supports_host_problems: ClassVar[bool] = True
+
+    def __post_init__(self):
+        positive_int("num_samples", self.num_samples)
+        positive_int("num_steps", self.num_steps)
+        if not 0 < self.fallback_window <= 1:
+            raise ValueError(f"fallback_window must be in (0, 1], got {self.fallback_window}")
+
+    def init(self, shape: tuple[int, ...], key) -> Any:
+        raise NotImplementedError
+
+    def sample(self, state: Any, k, key, shape: tuple[int, ...]) -> jnp.ndarray:
+        raise NotImplementedError
+
+    def update(self, state: Any, k, samples, evaluation: Evaluation, problem) -> Any:
+        raise NotImplementedError
+
+    def iterate(self, state: Any) -> jnp.ndarray:
+        raise NotImplementedError
+
+    def relaxation(self, state: Any, k) -> tuple[jnp.ndarray, jnp.ndarray]:
+        """(offset c_s, hardness μ_s) in force at step ``k``; none by default."""
+        return jnp.zeros((), jnp.float32), jnp.zeros((), jnp.float32)
+
+    def alive(self, state: Any, k, evaluation: Evaluation) -> jnp.ndarray:
+        """Samples with non-zero weight in the update; feasible ones by default."""
+        return feasible_mask(evaluation)

@@ -1,0 +1,242 @@
+"""Problem types: what the solver optimises.
+
+Every problem exposes the same small protocol, which is all the solver uses:
+
+* ``decision_shape``: shape of one decision variable (the diffused x), e.g.
+  ``(horizon, action_dim)`` for trajectories or ``(dim,)`` for vectors.
+* ``evaluate(decisions)``: JAX-traceable batch evaluator. ``decisions`` has
+  shape ``(N, *decision_shape)``; it returns an :class:`Evaluation` with the
+  true cost J, shape (N,), and the per-entry constraint minima g_k over the
+  trajectory, shape (N, K). A sample is feasible where every g_k >= 0.
+* ``outputs(decision)``: JAX-traceable map from one decision to the arrays a
+  result reports (``states``, ``actions`` or ``x``).
+
+Backends (pure JAX, native MuJoCo, MJX) are alternative implementations of
+``evaluate``/``outputs``; the algorithm never changes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+class Evaluation(NamedTuple):
+    """Batch evaluation. ``cost``: (N,) true J. ``constraints``: (N, K) min over time of g_k."""
+
+    cost: jnp.ndarray
+    constraints: jnp.ndarray
+
+
+def _as_entries(value) -> jnp.ndarray:
+    """Constraint output as a 1-D vector of entries."""
+    return jnp.atleast_1d(jnp.asarray(value))
+
+
+def _callable(name: str, fn) -> None:
+    if fn is not None and not callable(fn):
+        raise TypeError(f"{name} must be callable, got {type(fn).__name__}")
+
+
+@dataclass(frozen=True, eq=False)
+class TrajectoryProblem:
+    """A constrained trajectory optimisation problem, parametrised by its actions.
+
+    J(τ) = Σ_{t=0}^{H-1} stage_cost(x_t, u_t) + terminal_cost(x_H), unless
+    ``trajectory_cost(states, actions)`` is given, which then replaces the sum.
+    g(τ) is the minimum of ``constraint(x_t)`` over all states x_0..x_H and all
+    entries. The decision variable y, shape ``(horizon, action_dim)``, maps to
+    physical actions u = y / ``action_scale``.
+
+    Args:
+        dynamics: ``(x (n,), u (m,)) -> x_next (n,)``.
+        stage_cost: ``(x, u) -> scalar``.
+        terminal_cost: ``x -> scalar``.
+        constraint: ``x -> scalar or (K,)``, feasible where every entry >= 0;
+            None for an unconstrained problem.
+        x0: initial state, shape (n,).
+        horizon: H, number of actions.
+        action_dim: m.
+        action_scale: y / action_scale gives u (the paper's 2D task uses 5).
+        trajectory_cost: optional ``(states (H+1, n), actions (H, m)) -> scalar``.
+        name: label used in reports.
+    """
+
+    dynamics: Callable
+    stage_cost: Callable
+    terminal_cost: Callable
+    constraint: Callable | None
+    x0: jnp.ndarray
+    horizon: int
+    action_dim: int
+    action_scale: float = 1.0
+    trajectory_cost: Callable | None = None
+    name: str = "trajectory"
+    info: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        for nm in ("dynamics", "stage_cost", "terminal_cost"):
+            if not callable(getattr(self, nm)):
+                raise TypeError(f"{nm} must be callable, got {type(getattr(self, nm)).__name__}")
+        _callable("constraint", self.constraint)
+        _callable("trajectory_cost", self.trajectory_cost)
+        x0 = np.asarray(self.x0, dtype=np.float64)
+        if x0.ndim != 1 or x0.size == 0:
+            raise ValueError(f"x0 must be a non-empty 1-D state vector, got shape {x0.shape}")
+        if not np.all(np.isfinite(x0)):
+            raise ValueError("x0 contains NaN or inf")
+        object.__setattr__(self, "x0", jnp.asarray(x0, jnp.float32))
+        for nm in ("horizon", "action_dim"):
+            v = getattr(self, nm)
+            if isinstance(v, bool) or not isinstance(v, int | np.integer) or v <= 0:
+                raise ValueError(f"{nm} must be a positive integer, got {v!r}")
+        if not (np.isfinite(self.action_scale) and self.action_scale > 0):
+            raise ValueError(f"action_scale must be a positive number, got {self.action_scale}")
+        self._check_signatures()
+
+    def _check_signatures(self) -> None:
+        """Trace every callable once on abstract values: shape errors surface before any solve."""
+        n, m = self.x0.shape[0], self.action_dim
+        x = jax.ShapeDtypeStruct((n,), jnp.float32)
+        u = jax.ShapeDtypeStruct((m,), jnp.float32)
+        try:
+            nxt = jax.eval_shape(self.dynamics, x, u)
+        except Exception as e:
+            raise TypeError(f"dynamics(x, u) failed on x {x.shape}, u {u.shape}: {e}") from e
+        if getattr(nxt, "shape", None) != (n,):
+            raise ValueError(
+                f"dynamics must return the next state with the shape of x0 ({n},), "
+                f"got {getattr(nxt, 'shape', type(nxt).__name__)}"
+            )
+        for nm, fn, args in (
+            ("stage_cost", self.stage_cost, (x, u)),
+            ("terminal_cost", self.terminal_cost, (x,)),
+        ):
+            out = jax.eval_shape(fn, *args)
+            if getattr(out, "shape", None) not in ((), (1,)):
+                raise ValueError(f"{nm} must return a scalar, got shape {out.shape}")
+        if self.constraint is not None:
+            out = jax.eval_shape(self.constraint, x)
+            if len(out.shape) > 1:
+                raise ValueError(f"constraint must return a scalar or a vector, got {out.shape}")
+        if self.trajectory_cost is not None:
+            xs = jax.ShapeDtypeStruct((self.horizon + 1, n), jnp.float32)
+            us = jax.ShapeDtypeStruct((self.horizon, m), jnp.float32)
+            out = jax.eval_shape(self.trajectory_cost, xs, us)
+            if getattr(out, "shape", None) not in ((), (1,)):
+                raise ValueError(f"trajectory_cost must return a scalar, got shape {out.shape}")
+
+    @property
+    def decision_shape(self) -> tuple[int, int]:
+        return (self.horizon, self.action_dim)
+
+    @property
+    def num_constraints(self) -> int:
+        if self.constraint is None:
+            return 0
+        x = jax.ShapeDtypeStruct(self.x0.shape, jnp.float32)
+        return int(np.prod(jax.eval_shape(self.constraint, x).shape, dtype=int))
+
+    def actions(self, decision: jnp.ndarray) -> jnp.ndarray:
+        """Physical actions u = y / action_scale; works on any leading batch shape."""
+        return decision / self.action_scale
+
+    def rollout(self, actions: jnp.ndarray) -> jnp.ndarray:
+        """States x_0..x_H, shape (H+1, n), from physical actions (H, m)."""
+
+        def step(x, u):
+            nxt = self.dynamics(x, u)
+            return nxt, nxt
+
+        _, xs = jax.lax.scan(step, self.x0.astype(actions.dtype), actions)
+        return jnp.concatenate([self.x0[None].astype(actions.dtype), xs], axis=0)
+
+    def cost_of(self, states: jnp.ndarray, actions: jnp.ndarray) -> jnp.ndarray:
+        """True J for one trajectory."""
+        if self.trajectory_cost is not None:
+            return jnp.reshape(self.trajectory_cost(states, actions), ())
+        stage = jax.vmap(self.stage_cost)(states[:-1], actions)
+        return jnp.sum(stage) + jnp.reshape(self.terminal_cost(states[-1]), ())
+
+    def constraints_of(self, states: jnp.ndarray) -> jnp.ndarray:
+        """Per-state constraint entries, shape (H+1, K)."""
+        if self.constraint is None:
+            return jnp.zeros((states.shape[0], 0), states.dtype)
+        return jax.vmap(lambda x: _as_entries(self.constraint(x)))(states)
+
+    def evaluate(self, decisions: jnp.ndarray) -> Evaluation:
+        """Batch evaluation of ``decisions`` (N, H, m)."""
+        actions = self.actions(decisions)
+        states = jax.vmap(self.rollout)(actions)
+        cost = jax.vmap(self.cost_of)(states, actions)
+        per_state = jax.vmap(self.constraints_of)(states)
+        return Evaluation(cost, jnp.min(per_state, axis=1, initial=jnp.inf))
+
+    def constraint_vector(self, decision: jnp.ndarray) -> jnp.ndarray:
+        """Every constraint entry of x_1..x_H as one vector, for projection methods."""
+        states = self.rollout(self.actions(decision))
+        return self.constraints_of(states)[1:].reshape(-1)
+
+    def outputs(self, decision: jnp.ndarray) -> dict[str, jnp.ndarray]:
+        actions = self.actions(decision)
+        return {"actions": actions, "states": self.rollout(actions)}
+
+
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """Black-box constrained minimisation: min_x cost(x) s.t. constraint(x) >= 0 (paper §IV-A).
+
+    Args:
+        cost: ``x (dim,) -> scalar``.
+        constraint: ``x -> scalar or (K,)``; None for unconstrained.
+        dim: length of x.
+    """
+
+    cost: Callable
+    constraint: Callable | None
+    dim: int
+    name: str = "problem"
+
+    def __post_init__(self):
+        if not callable(self.cost):
+            raise TypeError(f"cost must be callable, got {type(self.cost).__name__}")
+        _callable("constraint", self.constraint)
+        if (
+            isinstance(self.dim, bool)
+            or not isinstance(self.dim, int | np.integer)
+            or self.dim <= 0
+        ):
+            raise ValueError(f"dim must be a positive integer, got {self.dim!r}")
+        x = jax.ShapeDtypeStruct((self.dim,), jnp.float32)
+        out = jax.eval_shape(self.cost, x)
+        if out.shape not in ((), (1,)):
+            raise ValueError(f"cost must return a scalar, got shape {out.shape}")
+        if self.constraint is not None:
+            out = jax.eval_shape(self.constraint, x)
+            if len(out.shape) > 1:
+                raise ValueError(f"constraint must return a scalar or a vector, got {out.shape}")
+
+    @property
+    def decision_shape(self) -> tuple[int]:
+        return (self.dim,)
+
+    def evaluate(self, decisions: jnp.ndarray) -> Evaluation:
+        cost = jax.vmap(lambda x: jnp.reshape(self.cost(x), ()))(decisions)
+        if self.constraint is None:
+            cons = jnp.zeros((decisions.shape[0], 0), decisions.dtype)
+        else:
+            cons = jax.vmap(lambda x: _as_entries(self.constraint(x)))(decisions)
+        return Evaluation(cost, cons)
+
+    def constraint_vector(self, decision: jnp.ndarray) -> jnp.ndarray:
+        if self.constraint is None:
+            return jnp.zeros((0,), decision.dtype)
+        return _as_entries(self.constraint(decision))
+
+    def outputs(self, decision: jnp.ndarray) -> dict[str, jnp.ndarray]:
+        return {"x": decision}

@@ -1,0 +1,280 @@
+"""``solve`` and ``solve_batch``: the single loop every method runs in.
+
+The loop is one ``jax.lax.scan`` over reverse steps, jitted once per
+(problem, method, batch size) and cached. Each step: draw samples (method
+hook), evaluate them in one batch (problem/backend), treat NaN rows as dead,
+update the method state (hook), record the history, and remember the best
+feasible sample seen in the last ``fallback_window`` of the steps.
+
+Output rule (a documented deviation from the paper, which returns the
+weighted-mean iterate unconditionally): return the final iterate if it is
+feasible; otherwise the lowest-cost feasible sample evaluated in the last
+``fallback_window`` fraction of steps (10 % by default); otherwise the
+(infeasible) final iterate with ``feasible=False``. On a non-convex feasible
+set the weighted mean of feasible samples can be infeasible; this rule never
+returns something less feasible than the mean, and ``feasible``/``margin`` are
+recomputed on the returned decision, never copied from an earlier estimate.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterable
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ebmbd.barriers import aggregate_margin
+from ebmbd.methods.base import Method, feasible_mask
+from ebmbd.problems import Evaluation
+from ebmbd.result import (
+    STATUS_FALLBACK_SAMPLE,
+    STATUS_INFEASIBLE,
+    STATUS_ITERATE,
+    STATUS_TEXT,
+    History,
+    SolveResult,
+)
+
+_HISTORY_FIELDS = (
+    "alive_fraction",
+    "feasible_fraction",
+    "nan_fraction",
+    "best_cost",
+    "mean_cost",
+    "offset",
+    "hardness",
+)
+
+
+def sanitize(evaluation: Evaluation) -> tuple[Evaluation, jnp.ndarray]:
+    """Rows with a NaN cost or constraint become dead (cost +inf, g = -inf)."""
+    nan = jnp.isnan(evaluation.cost) | jnp.any(jnp.isnan(evaluation.constraints), axis=-1)
+    cost = jnp.where(nan, jnp.inf, evaluation.cost)
+    cons = jnp.where(nan[:, None], -jnp.inf, evaluation.constraints)
+    return Evaluation(cost, cons), nan
+
+
+def _masked_mean(values, mask):
+    n = jnp.sum(mask)
+    return jnp.where(n > 0, jnp.sum(jnp.where(mask, values, 0.0)) / jnp.maximum(n, 1), jnp.nan)
+
+
+def run(problem, method: Method, key, diagnostics: bool = False):
+    """The reverse process for one seed; pure and traceable. Returns a dict of arrays."""
+    shape = tuple(problem.decision_shape)
+    num_steps = method.num_steps
+    window_start = num_steps - max(1, math.ceil(method.fallback_window * num_steps))
+    key, init_key = jax.random.split(key)
+    state = method.init(shape, init_key)
+    dtype = method.iterate(state).dtype
+
+    def body(carry, k):
+        state, key, best_cost, best_x = carry
+        key, sample_key = jax.random.split(key)
+        samples = method.sample(state, k, sample_key, shape)
+        ev, nan = sanitize(problem.evaluate(samples))
+        offset, hardness = method.relaxation(state, k)
+        alive = method.alive(state, k, ev) & ~nan
+        feasible = feasible_mask(ev)
+
+        in_window = k >= window_start
+        cand = jnp.where(feasible & in_window, ev.cost, jnp.inf)
+        i = jnp.argmin(cand)
+        better = cand[i] < best_cost
+        best_cost = jnp.where(better, cand[i], best_cost)
+        best_x = jnp.where(better, samples[i], best_x)
+
+        state = method.update(state, k, samples, ev, problem)
+        rec = {
+            "alive_fraction": jnp.mean(alive),
+            "feasible_fraction": jnp.mean(feasible),
+            "nan_fraction": jnp.mean(nan),
+            "best_cost": jnp.min(jnp.where(alive, ev.cost, jnp.inf)),
+            "mean_cost": _masked_mean(ev.cost, alive),
+            "offset": offset,
+            "hardness": hardness,
+            "nan_count": jnp.sum(nan),
+        }
+        if diagnostics:
+            x = method.iterate(state)
+            it, _ = sanitize(problem.evaluate(x[None]))
+            rec["iterate_margin"] = aggregate_margin(it.constraints)[0]
+            rec["iterate_cost"] = it.cost[0]
+            rec["iterates"] = x
+        return (state, key, best_cost, best_x), rec
+
+    init = (state, key, jnp.asarray(jnp.inf, dtype), jnp.zeros(shape, dtype))
+    (state, _, best_cost, best_x), hist = jax.lax.scan(body, init, jnp.arange(num_steps))
+
+    final = method.iterate(state)
+    ev, _ = sanitize(problem.evaluate(jnp.stack([final, best_x])))
+    margins = aggregate_margin(ev.constraints)
+    iterate_feasible = (margins[0] >= 0) & jnp.isfinite(ev.cost[0])
+    use_best = ~iterate_feasible & jnp.isfinite(best_cost)
+    pick = jnp.where(use_best, 1, 0)
+    decision = jnp.where(use_best, best_x, final)
+    cost, margin = ev.cost[pick], margins[pick]
+    feasible = (margin >= 0) & jnp.isfinite(cost)
+    status = jnp.where(
+        feasible,
+        jnp.where(use_best, STATUS_FALLBACK_SAMPLE, STATUS_ITERATE),
+        STATUS_INFEASIBLE,
+    )
+    out = {
+        "decision": decision,
+        "cost": cost,
+        "margin": margin,
+        "feasible": feasible,
+        "iterate_feasible": iterate_feasible,
+        "status": status,
+        "nan_count": jnp.sum(hist.pop("nan_count")),
+        "dead_steps": jnp.sum(hist["alive_fraction"] == 0),
+        "history": hist,
+        "outputs": problem.outputs(decision),
+    }
+    return out
+
+
+_CACHE: dict = {}
+
+
+def _compiled(problem, method: Method, num_seeds: int | None, diagnostics: bool):
+    """AOT-compiled solve for a batch of ``num_seeds`` keys (None: a single key)."""
+    cache_key = (id(problem), method, num_seeds, diagnostics)
+    hit = _CACHE.get(cache_key)
+    if hit is not None and hit[0] is problem:
+        return hit[1], 0.0
+    fn = partial(run, problem, method, diagnostics=diagnostics)
+    if num_seeds is not None:
+        fn = jax.vmap(fn)
+    keys = _keys([0] * (num_seeds or 1))
+    arg = keys if num_seeds is not None else keys[0]
+    t0 = time.perf_counter()
+    compiled = jax.jit(fn).lower(arg).compile()
+    compile_s = time.perf_counter() - t0
+    _CACHE[cache_key] = (problem, compiled)
+    return compiled, compile_s
+
+
+def _keys(seeds) -> jnp.ndarray:
+    return jnp.stack([jax.random.PRNGKey(int(s)) for s in seeds])
+
+
+def _check(problem, method) -> None:
+    if not isinstance(method, Method):
+        raise TypeError(
+            f"method must be an ebmbd method such as ebmbd.EBMBD(...), got {type(method).__name__}"
+        )
+    for attr in ("decision_shape", "evaluate", "outputs"):
+        if not hasattr(problem, attr):
+            raise TypeError(
+                f"problem must be an ebmbd.TrajectoryProblem, ebmbd.Problem or an environment "
+                f"problem; {type(problem).__name__} has no {attr!r}"
+            )
+    check = getattr(method, "check_problem", None)
+    if check is not None:
+        check(problem)
+
+
+def _seed_int(seed) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
+        raise TypeError(f"seeds must be integers, got {seed!r}")
+    if not 0 <= int(seed) < 2**32:
+        raise ValueError(f"seeds must be in [0, 2**32), got {seed}")
+    return int(seed)
+
+
+def _message(status: int, margin: float, nan_count: int, dead_steps: int, num_steps: int) -> str:
+    text = STATUS_TEXT[int(status)]
+    if status == STATUS_INFEASIBLE:
+        text += f"; returned the final iterate with margin {margin:.4g}"
+    notes = []
+    if nan_count:
+        notes.append(f"{nan_count} sample evaluations were NaN and were treated as dead")
+    if dead_steps:
+        notes.append(f"every sample was dead in {dead_steps} of {num_steps} steps")
+    return text + ("" if not notes else " (" + "; ".join(notes) + ")")
+
+
+def _to_result(out, seeds, runtime, compile_s, num_steps, batch: bool) -> SolveResult:
+    out = jax.tree.map(np.asarray, out)
+    hist = out["history"]
+    history = History(
+        **{k: hist[k] for k in _HISTORY_FIELDS},
+        iterate_margin=hist.get("iterate_margin"),
+        iterate_cost=hist.get("iterate_cost"),
+        iterates=hist.get("iterates"),
+    )
+    outputs = dict(out["outputs"])
+    named = {k: outputs.pop(k, None) for k in ("actions", "states", "x")}
+    status = out["status"]
+    if batch:
+        message = [
+            _message(s, m, n, d, num_steps)
+            for s, m, n, d in zip(
+                status, out["margin"], out["nan_count"], out["dead_steps"], strict=True
+            )
+        ]
+    else:
+        message = _message(status, out["margin"], out["nan_count"], out["dead_steps"], num_steps)
+    return SolveResult(
+        decision=out["decision"],
+        cost=out["cost"],
+        margin=out["margin"],
+        feasible=out["feasible"],
+        status=status,
+        message=message,
+        iterate_feasible=out["iterate_feasible"],
+        runtime_s=runtime,
+        compile_s=compile_s,
+        seed=seeds,
+        history=history,
+        nan_count=out["nan_count"],
+        dead_steps=out["dead_steps"],
+        extras=outputs,
+        **named,
+    )
+
+
+def solve(problem, method: Method, seed: int = 0, *, diagnostics: bool = False) -> SolveResult:
+    """Solve ``problem`` with ``method`` from one seed.
+
+    Args:
+        problem: a ``TrajectoryProblem``, ``Problem`` or environment problem.
+        method: ``MBD``, ``EBMBD``, ``ProjectedMBD``, ``DPCCMBD`` or any registered method.
+        seed: integer seed; the same seed gives the same result.
+        diagnostics: also record the iterate's cost, margin and value at every step
+            (one extra evaluation per step).
+    """
+    _check(problem, method)
+    seed = _seed_int(seed)
+    fn, compile_s = _compiled(problem, method, None, diagnostics)
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn(_keys([seed])[0]))
+    runtime = time.perf_counter() - t0
+    return _to_result(out, seed, runtime, compile_s, method.num_steps, batch=False)
+
+
+def solve_batch(
+    problem, method: Method, seeds: Iterable[int] = range(8), *, diagnostics: bool = False
+) -> SolveResult:
+    """Solve from many seeds at once, vectorised over seeds with one compilation.
+
+    Every field of the result has a leading seed axis; ``runtime_s`` is the
+    batch's wall time divided by the number of seeds (time per trajectory).
+    """
+    _check(problem, method)
+    seeds = [_seed_int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("seeds is empty; pass at least one seed, e.g. seeds=range(10)")
+    fn, compile_s = _compiled(problem, method, len(seeds), diagnostics)
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn(_keys(seeds)))
+    per = (time.perf_counter() - t0) / len(seeds)
+    return _to_result(
+        out, np.asarray(seeds), np.full(len(seeds), per), compile_s, method.num_steps, batch=True
+    )
