@@ -37,9 +37,7 @@ def aggregate_margin(constraints: jnp.ndarray) -> jnp.ndarray:
     return jnp.min(constraints, axis=-1)
 
 
-def barrier_cost(
-    constraints: jnp.ndarray, offset, hardness, aggregation: Aggregation = "min"
-) -> jnp.ndarray:
+def barrier_cost(constraints: jnp.ndarray, offset, hardness, aggregation: Aggregation = "min") -> jnp.ndarray:
     """Barrier value per sample, shape (N,); +inf where any g_k + c_s <= 0.
 
     ``aggregation="min"`` is the paper's b = -μ log(min_k g_k + c);
@@ -107,9 +105,7 @@ class EmergingBarrier(Barrier):
         if not self.c_max >= 0:
             raise ValueError(f"c_max must be >= 0, got {self.c_max}; it is the initial offset c_S")
         if not self.kappa > 0:
-            raise ValueError(
-                f"kappa must be > 0, got {self.kappa}; it shapes c = c_max (1 - p^kappa)"
-            )
+            raise ValueError(f"kappa must be > 0, got {self.kappa}; it shapes c = c_max (1 - p^kappa)")
         if not self.mu >= 0:
             raise ValueError(f"mu must be >= 0, got {self.mu}; it is the barrier hardness")
         if self.mu_final is not None and not self.mu_final >= 0:

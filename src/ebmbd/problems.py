@@ -206,11 +206,7 @@ class Problem:
         if not callable(self.cost):
             raise TypeError(f"cost must be callable, got {type(self.cost).__name__}")
         _callable("constraint", self.constraint)
-        if (
-            isinstance(self.dim, bool)
-            or not isinstance(self.dim, int | np.integer)
-            or self.dim <= 0
-        ):
+        if isinstance(self.dim, bool) or not isinstance(self.dim, int | np.integer) or self.dim <= 0:
             raise ValueError(f"dim must be a positive integer, got {self.dim!r}")
         x = jax.ShapeDtypeStruct((self.dim,), jnp.float32)
         out = jax.eval_shape(self.cost, x)

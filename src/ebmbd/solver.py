@@ -215,9 +215,7 @@ def _to_result(out, seeds, runtime, compile_s, num_steps, batch: bool) -> SolveR
     if batch:
         message = [
             _message(s, m, n, d, num_steps)
-            for s, m, n, d in zip(
-                status, out["margin"], out["nan_count"], out["dead_steps"], strict=True
-            )
+            for s, m, n, d in zip(status, out["margin"], out["nan_count"], out["dead_steps"], strict=True)
         ]
     else:
         message = _message(status, out["margin"], out["nan_count"], out["dead_steps"], num_steps)

@@ -75,9 +75,7 @@ def problem(
         circles = grid_circles(radius)
     circles = np.asarray(circles, dtype=np.float64)
     if circles.ndim != 2 or circles.shape[1] != 3 or circles.shape[0] == 0:
-        raise ValueError(
-            f"circles must be a non-empty (M, 3) array of (cx, cy, r), got {circles.shape}"
-        )
+        raise ValueError(f"circles must be a non-empty (M, 3) array of (cx, cy, r), got {circles.shape}")
     if np.any(circles[:, 2] <= 0):
         raise ValueError("every circle radius must be positive")
     start = np.asarray(start, dtype=np.float64)

@@ -17,9 +17,7 @@ def get_method(name: str, **kwargs) -> Method:
     try:
         cls = REGISTRY[name]
     except KeyError:
-        raise ValueError(
-            f"unknown method {name!r}; choose one of: {', '.join(sorted(REGISTRY))}"
-        ) from None
+        raise ValueError(f"unknown method {name!r}; choose one of: {', '.join(sorted(REGISTRY))}") from None
     return cls(**kwargs)
 
 

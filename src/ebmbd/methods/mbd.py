@@ -147,9 +147,7 @@ class MBD(Method):
         barrier = self.barrier_schedule
         bstate = state.barrier
         if barrier is not None:
-            bstate = barrier.update(
-                bstate, k, self.num_steps, evaluation.constraints, jnp.mean(alive)
-            )
+            bstate = barrier.update(bstate, k, self.num_steps, evaluation.constraints, jnp.mean(alive))
         ab = step_alpha_bar(self.schedule, k)
         return MBDState(jnp.sqrt(ab) * mean, bstate)
 

@@ -1,0 +1,176 @@
+"""Command line: ``ebmbd demo``, ``ebmbd solve``, ``ebmbd reproduce NAME``, ``ebmbd list``.
+
+Exit status: 0 on success, 2 with a one-line reason for bad input, 1 for any
+other failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from pathlib import Path
+
+from ebmbd.experiments import REPRODUCERS
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
+    return v
+
+
+def _demo(args) -> int:
+    import numpy as np
+
+    import ebmbd
+    from ebmbd.envs import obstacles2d
+    from ebmbd.plotting import trajectory_figure
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    problem = obstacles2d.problem()
+    methods = obstacles2d.methods()
+    panels = {}
+    for name in ("mbd", "eb-mbd"):
+        res = ebmbd.solve_batch(problem, methods[name], seeds=range(args.seeds))
+        fd = obstacles2d.final_distance(res.states)
+        print(
+            f"{name:7s} mean cost {np.mean(res.cost):7.1f}  mean final distance {np.mean(fd):.3f}  "
+            f"feasible {100 * np.mean(res.feasible):3.0f} %  {res.runtime_s[0]:.3f} s/trajectory "
+            f"(compile {res.compile_s:.1f} s)"
+        )
+        panels[f"{name}: {args.seeds} seeds, {100 * np.mean(res.feasible):.0f}% feasible"] = {
+            "paths": list(res.states),
+            "feasible": list(res.feasible),
+        }
+    info = problem.info
+    path = out / "demo.png"
+    trajectory_figure(panels, info["circles"], info["start"], info["target"], str(path))
+    print(f"wrote {path}")
+    return 0
+
+
+def _solve(args) -> int:
+    import dataclasses
+
+    import numpy as np
+
+    import ebmbd
+    from ebmbd.envs import get_env
+
+    env = get_env(args.env)
+    problem = env.problem()
+    methods = env.methods()
+    if args.method not in methods:
+        raise ValueError(
+            f"unknown method {args.method!r} for {args.env}; choose one of: {', '.join(methods)}"
+        )
+    method = methods[args.method]
+    overrides = {
+        k: v
+        for k, v in (
+            ("num_samples", args.samples),
+            ("num_steps", args.steps),
+            ("temperature", args.temperature),
+        )
+        if v is not None
+    }
+    if overrides:
+        method = dataclasses.replace(method, **overrides)
+    res = ebmbd.solve(problem, method, seed=args.seed)
+    print(
+        f"cost {res.cost:.4f}  margin {res.margin:.4f}  feasible {bool(res.feasible)}  runtime {res.runtime_s:.3f} s"
+    )
+    print(res.message)
+    if args.plot:
+        if args.env != "obstacles2d":
+            raise ValueError("--plot is available for obstacles2d only")
+        from ebmbd.plotting import trajectory_figure
+
+        info = problem.info
+        title = f"{args.method}, seed {args.seed}: cost {res.cost:.1f}, margin {res.margin:.3f}"
+        trajectory_figure(
+            {
+                title: {
+                    "paths": [np.asarray(res.states)],
+                    "feasible": [bool(res.feasible)],
+                    "alpha": 1.0,
+                    "lw": 2,
+                }
+            },
+            info["circles"],
+            info["start"],
+            info["target"],
+            args.plot,
+        )
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def _list(args) -> int:
+    from ebmbd.envs import ENVIRONMENTS
+    from ebmbd.methods import REGISTRY
+
+    print("methods:      " + ", ".join(REGISTRY))
+    print("environments: " + ", ".join(ENVIRONMENTS))
+    print("reproduce:    " + ", ".join(REPRODUCERS))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="ebmbd", description="Emerging-Barrier Model-Based Diffusion")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    d = sub.add_parser("demo", help="solve the 2D task with MBD and EB-MBD and plot it")
+    d.add_argument("--out", default="ebmbd-demo", help="directory for demo.png (default ./ebmbd-demo)")
+    d.add_argument("--seeds", type=_positive_int, default=20, help="trajectories per method (default 20)")
+    d.set_defaults(func=_demo)
+
+    s = sub.add_parser("solve", help="solve one task from one seed")
+    s.add_argument("env", help="environment name, e.g. obstacles2d or uvms")
+    s.add_argument("--method", default="eb-mbd", help="method name (default eb-mbd)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--samples", type=_positive_int, help="override num_samples")
+    s.add_argument("--steps", type=_positive_int, help="override num_steps")
+    s.add_argument("--temperature", type=float, help="override temperature λ")
+    s.add_argument("--plot", help="write a PNG of the trajectory here (obstacles2d)")
+    s.set_defaults(func=_solve)
+
+    r = sub.add_parser("reproduce", help="reproduce a table or figure of the paper")
+    rsub = r.add_subparsers(dest="experiment", required=True, metavar="NAME")
+    for name, module in REPRODUCERS.items():
+        mod = importlib.import_module(module)
+        ep = rsub.add_parser(name, help=(mod.__doc__ or "").strip().splitlines()[0])
+        mod.add_arguments(ep)
+        ep.set_defaults(func=mod.main)
+
+    ls = sub.add_parser("list", help="list methods, environments and reproductions")
+    ls.set_defaults(func=_list)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    from ebmbd.experiments.common import RunDirError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, TypeError, RunDirError) as e:
+        print(f"ebmbd: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("ebmbd: interrupted; finished trajectories are saved, rerun with --resume", file=sys.stderr)
+        return 130
+    except Exception as e:  # noqa: BLE001 - the CLI reports every failure in one line
+        print(f"ebmbd: failed: {type(e).__name__}: {e}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
