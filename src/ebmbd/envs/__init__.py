@@ -11,6 +11,7 @@ from types import ModuleType
 
 ENVIRONMENTS: dict[str, str] = {
     "obstacles2d": "ebmbd.envs.obstacles2d",
+    "random_field": "ebmbd.envs.random_field",
     "uvms": "ebmbd.envs.uvms",
 }
 

@@ -48,13 +48,17 @@ def _norm(v):
     return jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)
 
 
-def circle_distance(circles: jnp.ndarray):
-    """Signed distance to the nearest circle; ``circles`` is (M, 3) of (cx, cy, r)."""
+def circle_distance(circles: jnp.ndarray, vector: bool = False):
+    """Signed distance to the nearest circle; ``circles`` is (M, 3) of (cx, cy, r).
+
+    With ``vector=True`` the constraint returns every circle's signed distance, (M,),
+    so barriers can aggregate the entries (min or sum of logs).
+    """
     cx, cy, r = circles[:, 0], circles[:, 1], circles[:, 2]
 
     def g(x):
         d = jnp.sqrt((x[0] - cx) ** 2 + (x[1] - cy) ** 2) - r
-        return jnp.min(d)
+        return d if vector else jnp.min(d)
 
     return g
 
@@ -67,8 +71,13 @@ def problem(
     circles: Sequence[Sequence[float]] | np.ndarray | None = None,
     step_size: float = 0.3,
     action_scale: float = 5.0,
+    vector_constraint: bool = False,
 ) -> TrajectoryProblem:
-    """The 2D task. ``circles`` (rows of cx, cy, r) replaces the default grid of ``radius``."""
+    """The 2D task. ``circles`` (rows of cx, cy, r) replaces the default grid of ``radius``.
+
+    ``vector_constraint=True`` makes g(x) the (M,) per-circle signed distances instead
+    of their minimum (same feasible set; lets ``aggregation="sum"`` see every circle).
+    """
     if circles is None:
         if not radius > 0:
             raise ValueError(f"radius must be positive, got {radius}")
@@ -76,6 +85,8 @@ def problem(
     circles = np.asarray(circles, dtype=np.float64)
     if circles.ndim != 2 or circles.shape[1] != 3 or circles.shape[0] == 0:
         raise ValueError(f"circles must be a non-empty (M, 3) array of (cx, cy, r), got {circles.shape}")
+    if not isinstance(vector_constraint, bool):
+        raise TypeError(f"vector_constraint must be True or False, got {vector_constraint!r}")
     if np.any(circles[:, 2] <= 0):
         raise ValueError("every circle radius must be positive")
     start = np.asarray(start, dtype=np.float64)
@@ -102,7 +113,7 @@ def problem(
         dynamics=dynamics,
         stage_cost=stage_cost,
         terminal_cost=terminal_cost,
-        constraint=circle_distance(jnp.asarray(circles, jnp.float32)),
+        constraint=circle_distance(jnp.asarray(circles, jnp.float32), vector=bool(vector_constraint)),
         x0=start,
         horizon=horizon,
         action_dim=2,

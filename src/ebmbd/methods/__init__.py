@@ -1,7 +1,9 @@
 """Methods: each a frozen dataclass implementing the hooks of ``ebmbd.methods.base.Method``."""
 
 from ebmbd.methods.base import Method
+from ebmbd.methods.cem import CEM
 from ebmbd.methods.mbd import EBMBD, MBD
+from ebmbd.methods.mppi import MPPI
 from ebmbd.methods.projection import DPCCMBD, ProjectedMBD
 
 REGISTRY: dict[str, type[Method]] = {
@@ -9,6 +11,8 @@ REGISTRY: dict[str, type[Method]] = {
     "eb-mbd": EBMBD,
     "projected-mbd": ProjectedMBD,
     "dpcc-mbd": DPCCMBD,
+    "mppi": MPPI,
+    "cem": CEM,
 }
 
 
@@ -21,4 +25,4 @@ def get_method(name: str, **kwargs) -> Method:
     return cls(**kwargs)
 
 
-__all__ = ["Method", "MBD", "EBMBD", "ProjectedMBD", "DPCCMBD", "REGISTRY", "get_method"]
+__all__ = ["Method", "MBD", "EBMBD", "ProjectedMBD", "DPCCMBD", "MPPI", "CEM", "REGISTRY", "get_method"]

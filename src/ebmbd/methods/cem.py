@@ -1,0 +1,99 @@
+"""Constrained cross-entropy method with feasible-first elites (Wen and Topcu, 2018).
+
+Each iteration samples N decisions from N(m, diag(s²)), ranks them feasible-first
+(every feasible sample, by cost J, before every infeasible one, by violation
+-min_k g_k), and refits m and s to the ``elite_fraction`` best, smoothed by
+``smoothing``: m ← α m_elite + (1 - α) m, s ← α s_elite + (1 - α) s, with
+s floored at ``min_std``. The iterate is m. Runs in the same solver loop and
+output rule as MBD/EB-MBD.
+
+Deviation: Wen and Topcu rank infeasible samples by the total violation of
+several constraint functions; here the violation is the aggregated margin
+-min_k g_k (the same order for a single constraint).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ebmbd.barriers import aggregate_margin
+from ebmbd.methods.base import Method, feasible_mask, positive_float
+
+
+class CEMState(NamedTuple):
+    mean: jnp.ndarray
+    std: jnp.ndarray
+
+
+@dataclass(frozen=True)
+class CEM(Method):
+    """Constrained CEM.
+
+    Attributes:
+        elite_fraction: fraction of the N samples refitted each iteration.
+        init_std: initial sampling std (decision units).
+        min_std: floor on the sampling std, to keep exploring.
+        smoothing: α of the mean/std update.
+    """
+
+    elite_fraction: float = 0.1
+    init_std: float = 1.0
+    min_std: float = 0.01
+    smoothing: float = 0.7
+
+    name: ClassVar[str] = "cem"
+
+    def __post_init__(self):
+        super().__post_init__()
+        if not 0 < self.elite_fraction <= 1:
+            raise ValueError(f"elite_fraction must be in (0, 1], got {self.elite_fraction}")
+        positive_float("init_std", self.init_std)
+        positive_float("min_std", self.min_std)
+        if not 0 < self.smoothing <= 1:
+            raise ValueError(f"smoothing must be in (0, 1], got {self.smoothing}")
+
+    @property
+    def num_elites(self) -> int:
+        return max(1, int(round(self.elite_fraction * self.num_samples)))
+
+    def init(self, shape, key):
+        dt = jnp.result_type(float)
+        return CEMState(jnp.zeros(shape, dt), jnp.full(shape, self.init_std, dt))
+
+    def sample(self, state, k, key, shape):
+        noise = jax.random.normal(key, (self.num_samples, *shape), jnp.float32).astype(state.mean.dtype)
+        return state.mean + state.std * noise
+
+    def rank_key(self, evaluation) -> jnp.ndarray:
+        """Sort key, (N,), lower is better: feasible by J, then infeasible by violation."""
+        feasible = feasible_mask(evaluation)
+        margin = aggregate_margin(evaluation.constraints)
+        violation = jnp.where(jnp.isfinite(margin), -margin, jnp.inf)
+        cost = jnp.where(jnp.isfinite(evaluation.cost), evaluation.cost, jnp.inf)
+        # Two-level key through lexicographic sort: (infeasible?, cost or violation).
+        return jnp.stack([jnp.where(feasible, 0.0, 1.0), jnp.where(feasible, cost, violation)])
+
+    def alive(self, state, k, evaluation):
+        order = jnp.lexsort(self.rank_key(evaluation)[::-1])
+        elite = jnp.zeros(evaluation.cost.shape[0], bool).at[order[: self.num_elites]].set(True)
+        return elite
+
+    def update(self, state, k, samples, evaluation, problem):
+        order = jnp.lexsort(self.rank_key(evaluation)[::-1])
+        elites = samples[order[: self.num_elites]]
+        m = jnp.mean(elites, axis=0)
+        s = jnp.std(elites, axis=0)
+        a = self.smoothing
+        mean = a * m + (1 - a) * state.mean
+        std = jnp.maximum(a * s + (1 - a) * state.std, self.min_std)
+        return CEMState(mean.astype(state.mean.dtype), std.astype(state.std.dtype))
+
+    def iterate(self, state):
+        return state.mean
+
+
+__all__ = ["CEM", "CEMState"]
