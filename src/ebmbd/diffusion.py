@@ -54,4 +54,5 @@ def progress(k, num_steps: int) -> jnp.ndarray:
     we use ``k / (S - 1)`` so that offsets that vanish at progress 1 are exactly 0
     on the final step, as Algorithm 1's c_0 = 0 requires.
     """
-    return jnp.asarray(k, jnp.float32) / max(num_steps - 1, 1)
+    # clipped: in float32, k * (1 / (S-1)) can round to 1 + ulp on the last step
+    return jnp.minimum(jnp.asarray(k, jnp.float32) / max(num_steps - 1, 1), 1.0)
