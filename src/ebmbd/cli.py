@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 from pathlib import Path
 
@@ -29,9 +30,14 @@ def _demo(args) -> int:
 
     import ebmbd
     from ebmbd.envs import obstacles2d
+    from ebmbd.experiments.common import RunDirError
     from ebmbd.plotting import trajectory_figure
 
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise RunDirError(f"--out {out} exists and is not a directory")
+    if (out / "demo.png").exists() and not args.force:
+        raise RunDirError(f"--out {out} already holds demo.png; pass --force to overwrite it")
     out.mkdir(parents=True, exist_ok=True)
     problem = obstacles2d.problem()
     methods = obstacles2d.methods()
@@ -129,6 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="solve the 2D task with MBD and EB-MBD and plot it")
     d.add_argument("--out", default="ebmbd-demo", help="directory for demo.png (default ./ebmbd-demo)")
     d.add_argument("--seeds", type=_positive_int, default=20, help="trajectories per method (default 20)")
+    d.add_argument("--force", action="store_true", help="overwrite demo.png if --out already has one")
     d.set_defaults(func=_demo)
 
     s = sub.add_parser("solve", help="solve one task from one seed")
@@ -159,6 +166,7 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    previous = _terminate_as_interrupt()
     try:
         return int(args.func(args) or 0)
     except (ValueError, TypeError, RunDirError) as e:
@@ -167,9 +175,32 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("ebmbd: interrupted; finished trajectories are saved, rerun with --resume", file=sys.stderr)
         return 130
+    except _Terminated:
+        print("ebmbd: terminated; finished trajectories are saved, rerun with --resume", file=sys.stderr)
+        return 143
     except Exception as e:  # noqa: BLE001 - the CLI reports every failure in one line
         print(f"ebmbd: failed: {type(e).__name__}: {e}", file=sys.stderr)
         return 1
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+class _Terminated(BaseException):
+    """Raised in the main thread on SIGTERM, so pending atomic writes clean up before exit."""
+
+
+def _terminate_as_interrupt():
+    """Turn SIGTERM into ``_Terminated`` (main thread only); returns the previous handler or None."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def handler(signum, frame):
+        raise _Terminated()
+
+    return signal.signal(signal.SIGTERM, handler)
 
 
 if __name__ == "__main__":

@@ -38,6 +38,15 @@ def _as_entries(value) -> jnp.ndarray:
     return jnp.atleast_1d(jnp.asarray(value))
 
 
+def _trace(name: str, fn, *args):
+    """``jax.eval_shape(fn, *args)``, with a failure reported as a TypeError naming ``fn``."""
+    try:
+        return jax.eval_shape(fn, *args)
+    except Exception as e:
+        shapes = ", ".join(str(a.shape) for a in args)
+        raise TypeError(f"{name} failed when called on inputs of shape {shapes}: {e}") from e
+
+
 def _callable(name: str, fn) -> None:
     if fn is not None and not callable(fn):
         raise TypeError(f"{name} must be callable, got {type(fn).__name__}")
@@ -90,7 +99,8 @@ class TrajectoryProblem:
             raise ValueError(f"x0 must be a non-empty 1-D state vector, got shape {x0.shape}")
         if not np.all(np.isfinite(x0)):
             raise ValueError("x0 contains NaN or inf")
-        object.__setattr__(self, "x0", jnp.asarray(x0, jnp.float32))
+        # default float dtype: float32, or float64 under jax_enable_x64 (no rounding of x0 then)
+        object.__setattr__(self, "x0", jnp.asarray(x0, jnp.result_type(float)))
         for nm in ("horizon", "action_dim"):
             v = getattr(self, nm)
             if isinstance(v, bool) or not isinstance(v, int | np.integer) or v <= 0:
@@ -117,17 +127,17 @@ class TrajectoryProblem:
             ("stage_cost", self.stage_cost, (x, u)),
             ("terminal_cost", self.terminal_cost, (x,)),
         ):
-            out = jax.eval_shape(fn, *args)
+            out = _trace(nm, fn, *args)
             if getattr(out, "shape", None) not in ((), (1,)):
-                raise ValueError(f"{nm} must return a scalar, got shape {out.shape}")
+                raise ValueError(f"{nm} must return a scalar, got shape {getattr(out, 'shape', out)}")
         if self.constraint is not None:
-            out = jax.eval_shape(self.constraint, x)
+            out = _trace("constraint", self.constraint, x)
             if len(out.shape) > 1:
                 raise ValueError(f"constraint must return a scalar or a vector, got {out.shape}")
         if self.trajectory_cost is not None:
             xs = jax.ShapeDtypeStruct((self.horizon + 1, n), jnp.float32)
             us = jax.ShapeDtypeStruct((self.horizon, m), jnp.float32)
-            out = jax.eval_shape(self.trajectory_cost, xs, us)
+            out = _trace("trajectory_cost", self.trajectory_cost, xs, us)
             if getattr(out, "shape", None) not in ((), (1,)):
                 raise ValueError(f"trajectory_cost must return a scalar, got shape {out.shape}")
 
@@ -209,11 +219,11 @@ class Problem:
         if isinstance(self.dim, bool) or not isinstance(self.dim, int | np.integer) or self.dim <= 0:
             raise ValueError(f"dim must be a positive integer, got {self.dim!r}")
         x = jax.ShapeDtypeStruct((self.dim,), jnp.float32)
-        out = jax.eval_shape(self.cost, x)
-        if out.shape not in ((), (1,)):
-            raise ValueError(f"cost must return a scalar, got shape {out.shape}")
+        out = _trace("cost", self.cost, x)
+        if getattr(out, "shape", None) not in ((), (1,)):
+            raise ValueError(f"cost must return a scalar, got shape {getattr(out, 'shape', out)}")
         if self.constraint is not None:
-            out = jax.eval_shape(self.constraint, x)
+            out = _trace("constraint", self.constraint, x)
             if len(out.shape) > 1:
                 raise ValueError(f"constraint must return a scalar or a vector, got {out.shape}")
 

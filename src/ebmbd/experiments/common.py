@@ -45,7 +45,30 @@ def prepare_out_dir(out: str | os.PathLike, force: bool = False, resume: bool = 
         for f in records.glob("*.json"):
             f.unlink()
     records.mkdir(exist_ok=True)
+    remove_stray_tmp(path)
     return path
+
+
+TMP_SUFFIX = ".tmp"
+
+
+def _tmp_prefix(path: Path) -> str:
+    return f".{path.name}."
+
+
+def remove_stray_tmp(out: str | os.PathLike) -> list[Path]:
+    """Delete temporary files left by an atomic write that was killed (e.g. SIGKILL) before its rename.
+
+    They are never read as records (their names differ), but a resumed or forced run cleans them up.
+    """
+    out = Path(out)
+    stray = []
+    for d in (out, out / "records"):
+        if d.is_dir():
+            stray += [f for f in d.glob(f".*{TMP_SUFFIX}") if f.is_file()]
+    for f in stray:
+        f.unlink(missing_ok=True)
+    return stray
 
 
 def _jsonable(v: Any) -> Any:
@@ -62,15 +85,27 @@ def _jsonable(v: Any) -> Any:
     return v
 
 
-def write_json_atomic(path: str | os.PathLike, obj: Any) -> None:
-    """Write ``obj`` as JSON to ``path`` atomically."""
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> None:
+    """Write ``text`` to ``path`` atomically: a temporary file in the same directory, then ``os.replace``.
+
+    Readers see the old file or the complete new one, never a partial one, even if the
+    process is killed mid-write (a killed write leaves at most a ``.NAME.*.tmp`` file, which
+    ``remove_stray_tmp`` deletes).
+    """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=_tmp_prefix(path), suffix=TMP_SUFFIX)
     try:
         with os.fdopen(fd, "w") as f:
-            json.dump(_jsonable(obj), f)
+            f.write(text)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600 files; give the usual permissions
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -78,12 +113,9 @@ def write_json_atomic(path: str | os.PathLike, obj: Any) -> None:
         raise
 
 
-def write_text_atomic(path: str | os.PathLike, text: str) -> None:
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
+def write_json_atomic(path: str | os.PathLike, obj: Any) -> None:
+    """Write ``obj`` as JSON to ``path`` atomically (see ``write_text_atomic``)."""
+    write_text_atomic(path, json.dumps(_jsonable(obj)))
 
 
 def record_path(out: Path, group: str, seed: int) -> Path:

@@ -17,17 +17,19 @@ reverse steps from the first.
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import jax.numpy as jnp
+import numpy as np
 
 from ebmbd.barriers import aggregate_margin
 from ebmbd.problems import Evaluation
 
 
 def positive_int(name: str, value) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value <= 0:
         raise ValueError(f"{name} must be a positive integer, got {value!r}")
 
 
@@ -66,6 +68,8 @@ class Method:
     def __post_init__(self):
         positive_int("num_samples", self.num_samples)
         positive_int("num_steps", self.num_steps)
+        if isinstance(self.fallback_window, bool) or not isinstance(self.fallback_window, numbers.Real):
+            raise TypeError(f"fallback_window must be a number in (0, 1], got {self.fallback_window!r}")
         if not 0 < self.fallback_window <= 1:
             raise ValueError(f"fallback_window must be in (0, 1], got {self.fallback_window}")
 

@@ -54,13 +54,30 @@ def masked_softmax(logits: jnp.ndarray, alive: jnp.ndarray) -> jnp.ndarray:
     Stable for logits of any magnitude: the maximum alive logit is subtracted
     first, so costs spanning 1e-6..1e9 neither overflow nor underflow the best.
     """
+    alive = alive & ~jnp.isnan(logits)
     any_alive = jnp.any(alive)
     top = jnp.max(jnp.where(alive, logits, -jnp.inf))
-    top = jnp.where(any_alive, top, 0.0)
-    w = jnp.where(alive, jnp.exp(jnp.where(alive, logits - top, -jnp.inf)), 0.0)
+    ok = jnp.isfinite(top)
+    shift = jnp.where(ok, top, 0.0)
+    w = jnp.where(alive & ok, jnp.exp(jnp.where(alive & ok, logits - shift, -jnp.inf)), 0.0)
     total = jnp.sum(w)
+    # Logits of +-inf (overflowed costs): equal weight over the best alive entries, never NaN.
+    tied = alive & (logits == top)
+    ties = jnp.where(tied, 1.0, 0.0).astype(w.dtype)
+    best = ties / jnp.maximum(jnp.sum(ties), 1.0)
     uniform = jnp.full_like(w, 1.0 / w.shape[0])
-    return jnp.where(any_alive, w / jnp.where(total > 0, total, 1.0), uniform)
+    fallback = jnp.where(any_alive, best, uniform)
+    return jnp.where(total > 0, w / jnp.where(total > 0, total, 1.0), fallback)
+
+
+def _normal(key, shape) -> jnp.ndarray:
+    """Standard normal draws in the default float dtype, generated from float32 bits.
+
+    With ``jax_enable_x64`` the iterate and samples are float64, but drawing the
+    noise in float32 first keeps the random numbers the same as in float32 mode,
+    so float32 and float64 solves of the same seed differ only by rounding.
+    """
+    return jax.random.normal(key, shape, jnp.float32).astype(jnp.result_type(float))
 
 
 @dataclass(frozen=True)
@@ -111,11 +128,11 @@ class MBD(Method):
     def init(self, shape, key):
         barrier = self.barrier_schedule
         bstate = () if barrier is None else barrier.init_state(self.num_steps)
-        return MBDState(jax.random.normal(key, shape), bstate)
+        return MBDState(_normal(key, shape), bstate)
 
     def sample(self, state, k, key, shape):
         ab = step_alpha_bar(self.schedule, k)
-        noise = jax.random.normal(key, (self.num_samples, *shape))
+        noise = _normal(key, (self.num_samples, *shape))
         return state.x / jnp.sqrt(ab) + self.sampling_std(k) * noise
 
     def relaxation(self, state, k):
@@ -141,6 +158,10 @@ class MBD(Method):
         j_hat = self.augmented_cost(state, k, evaluation)
         alive = jnp.isfinite(j_hat)
         logits = -jnp.where(alive, j_hat, 0.0) / self.temperature
+        # Huge Ĵ/λ overflows to -inf; then shift by the best Ĵ first (same weights, no overflow).
+        best = jnp.min(jnp.where(alive, j_hat, jnp.inf))
+        shifted = -jnp.where(alive, j_hat - jnp.where(jnp.isfinite(best), best, 0.0), 0.0) / self.temperature
+        logits = jnp.where(jnp.all(jnp.isfinite(logits)), logits, shifted)
         weights = masked_softmax(logits, alive)
         mean = jnp.tensordot(weights, samples, axes=1)
         mean = self.post_mean(state, k, mean, problem)
