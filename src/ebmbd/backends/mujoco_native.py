@@ -1,0 +1,127 @@
+"""Native MuJoCo backend: ``mujoco.rollout`` on a persistent thread pool, hooked into JAX.
+
+The solver calls ``rollout`` inside its jitted loop; the call leaves XLA
+through ``jax.pure_callback`` with ``vmap_method="expand_dims"``, so any
+leading batch axes (samples, and seeds under ``solve_batch``) are flattened
+into one large rollout batch. One ``mujoco.rollout.Rollout`` (a thread pool
+with ``nthread`` threads, one per core by default) and its per-thread
+``MjData`` are created once and reused for every call; output buffers are
+reused for repeated batch sizes. There is no per-sample or per-step Python.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import threading
+import weakref
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import rollout as mj_rollout
+
+
+def _close_pool(pool) -> None:
+    with contextlib.suppress(Exception):  # interpreter shutdown
+        pool.close()
+
+
+class NativeBackend:
+    """Batch rollouts with the native MuJoCo library.
+
+    Args:
+        model: the ``mujoco.MjModel``.
+        qpos0: initial configuration x_0, shape (nq,); velocities start at zero.
+        nthread: rollout threads; default ``os.cpu_count()``.
+        chunk_size: rollouts per thread-pool task; default ``max(1, nbatch // (4 nthread))``.
+    """
+
+    name = "mujoco"
+    uses_host_callbacks = True
+
+    def __init__(
+        self, model: mujoco.MjModel, qpos0, nthread: int | None = None, chunk_size: int | None = None
+    ):
+        if not isinstance(model, mujoco.MjModel):
+            raise TypeError(f"model must be a mujoco.MjModel, got {type(model).__name__}")
+        qpos0 = np.asarray(qpos0, dtype=np.float64)
+        if qpos0.shape != (model.nq,):
+            raise ValueError(f"qpos0 must have shape ({model.nq},), got {qpos0.shape}")
+        if nthread is None:
+            nthread = os.cpu_count() or 1
+        if isinstance(nthread, bool) or not isinstance(nthread, int) or nthread < 1:
+            raise ValueError(f"nthread must be a positive integer, got {nthread!r}")
+        self.model = model
+        self.nthread = nthread
+        self.chunk_size = chunk_size
+        data = mujoco.MjData(model)
+        data.qpos[:] = qpos0
+        mujoco.mj_forward(model, data)
+        self._spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        self.initial_state = np.zeros((1, mujoco.mj_stateSize(model, self._spec)))
+        mujoco.mj_getState(model, data, self.initial_state[0], self._spec)
+        self.qpos0 = qpos0
+        self._datas = [mujoco.MjData(model) for _ in range(nthread)]
+        self._pool = mj_rollout.Rollout(nthread=nthread)
+        weakref.finalize(self, _close_pool, self._pool)
+        self._lock = threading.Lock()
+        self._buffers: dict = {}
+
+    # -- host side ---------------------------------------------------------
+    def rollout_numpy(self, controls: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Host rollout. ``controls`` (B, H, nu) -> sensordata (B, H+1, ns), qpos (B, H+1, nq), float64.
+
+        Runs H+1 steps (the last with zero control): MuJoCo records the sensors
+        of the state *before* each step, so the H+1 readings are those of x_0..x_H.
+        """
+        controls = np.asarray(controls, dtype=np.float64)
+        m = self.model
+        if controls.ndim != 3 or controls.shape[-1] != m.nu:
+            raise ValueError(f"controls must have shape (batch, horizon, {m.nu}), got {controls.shape}")
+        b, h, _ = controls.shape
+        ctrl = np.zeros((b, h + 1, m.nu))
+        ctrl[:, :h] = controls
+        key = (b, h)
+        with self._lock:
+            bufs = self._buffers.get(key)
+            if bufs is None:
+                bufs = (
+                    np.empty((b, h + 1, self.initial_state.shape[1])),
+                    np.empty((b, h + 1, m.nsensordata)),
+                )
+                self._buffers = {key: bufs}  # keep only the latest size
+            state, sens = bufs
+            chunk = self.chunk_size or max(1, b // (4 * self.nthread))
+            self._pool.rollout(
+                m, self._datas, self.initial_state, ctrl, state=state, sensordata=sens, chunk_size=chunk
+            )
+            qpos = np.empty((b, h + 1, m.nq))
+            qpos[:, 0] = self.qpos0
+            qpos[:, 1:] = state[:, :h, 1 : 1 + m.nq]
+            return sens.copy(), qpos
+
+    # -- JAX side ----------------------------------------------------------
+    def rollout(self, controls: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
+        """JAX-traceable rollout: (..., H, nu) -> (sensordata (..., H+1, ns), qpos (..., H+1, nq))."""
+        m = self.model
+        if controls.ndim < 2 or controls.shape[-1] != m.nu:
+            raise ValueError(f"controls must have shape (..., horizon, {m.nu}), got {controls.shape}")
+        lead, h = controls.shape[:-2], controls.shape[-2]
+        dtype = controls.dtype
+        shapes = (
+            jax.ShapeDtypeStruct((*lead, h + 1, m.nsensordata), dtype),
+            jax.ShapeDtypeStruct((*lead, h + 1, m.nq), dtype),
+        )
+
+        def host(u):
+            u = np.asarray(u)
+            batch = u.shape[:-2]
+            sens, qpos = self.rollout_numpy(u.reshape(-1, h, m.nu))
+            return (
+                sens.reshape(*batch, h + 1, m.nsensordata).astype(dtype),
+                qpos.reshape(*batch, h + 1, m.nq).astype(dtype),
+            )
+
+        return jax.pure_callback(host, shapes, controls, vmap_method="expand_dims")

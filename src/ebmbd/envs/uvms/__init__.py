@@ -1,0 +1,192 @@
+"""The paper's UVMS task (§V-C, Table II): a BlueROV2 Heavy with a Reach Alpha 5 arm, on MuJoCo.
+
+The wrist must reach a target inside a hollow box through a 0.14 x 0.14 m
+window without touching the box. The model, ``uvms.xml``, is built from
+published figures (``shared/reference/uvms.md``); see its header comment.
+
+* State: the vehicle pose (free joint) and the arm joints E, D, C; ``states``
+  in results are the configurations qpos, (H+1, 10): position (3),
+  orientation quaternion q (4, w first), E, D, C.
+* Actions u, (H, 11): 8 thruster forces in N (ctrlrange -40.2..51.5, T200 at
+  16 V) and 3 joint-velocity commands in rad/s (velocity servos, ctrlrange
+  ±1 rad/s, the arm's joint speed). Velocity servos keep the action space
+  well conditioned: u = 0 holds the arm still, whatever its pose.
+* Decision y -> u: u = clip(y / action_scale, ctrlrange) with
+  ``action_scale`` = 1/20 per N for thrusters and 2 per rad/s for joints, so
+  a unit-variance y gives thrusts of ±20 N and joint speeds of ±0.5 rad/s.
+* Cost (paper): ℓ(ξ, u) = 10‖ξ_w - r_t‖ + ‖Λu‖ + ‖Im(q)‖ on x_0..x_{H-1},
+  ℓ_T = 100 ℓ(ξ_H, 0), with Λ = diag(0.01 per N (x8), 0.1 s/rad (x3)).
+* Constraint g: the minimum over the states x_0..x_H of the signed distance
+  between the robot (hull box, three arm capsules) and the box, four entries
+  (hull, housing, upper arm, forearm); analytic (``geometry``), identical on
+  both backends.
+* Success: the wrist is inside the box at the final state and g >= 0.
+
+``problem(backend="mujoco")`` uses native ``mujoco.rollout`` (CPU);
+``backend="mjx"`` the same model through MJX (GPU).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from ebmbd.backends import make_backend
+from ebmbd.envs.uvms import task
+from ebmbd.problems import Evaluation
+
+MODEL_PATH = Path(__file__).with_name("uvms.xml")
+NUM_THRUSTERS = 8
+ACTION_DIM = 11
+ARM_START = (np.pi, 0.6, 0.4)  # E, D, C at x_0: arm folded under the hull
+THRUST_SCALE = 20.0  # N per unit of y
+JOINT_SCALE = 0.5  # rad/s per unit of y
+CONTROL_WEIGHTS = (0.01,) * NUM_THRUSTERS + (0.1,) * 3  # Λ's diagonal
+
+
+def load_model(timestep: float | None = None) -> mujoco.MjModel:
+    """The compiled ``uvms.xml``; ``timestep`` overrides its 0.03 s."""
+    model = mujoco.MjModel.from_xml_path(str(MODEL_PATH))
+    if timestep is not None:
+        if not (np.isfinite(timestep) and 0 < timestep <= 0.1):
+            raise ValueError(f"timestep must be in (0, 0.1] s, got {timestep}")
+        model.opt.timestep = float(timestep)
+    return model
+
+
+def initial_qpos(model: mujoco.MjModel, arm: tuple[float, float, float] = ARM_START) -> np.ndarray:
+    """x_0: the vehicle at the origin, level, and the arm at ``arm`` (E, D, C), shape (nq,)."""
+    q = model.qpos0.copy()
+    q[:3] = 0.0
+    q[3:7] = (1.0, 0.0, 0.0, 0.0)
+    q[7:10] = arm
+    lo, hi = model.jnt_range[1:4, 0], model.jnt_range[1:4, 1]
+    if np.any(q[7:10] < lo) or np.any(q[7:10] > hi):
+        raise ValueError(f"arm start {arm} is outside the joint ranges {list(zip(lo, hi, strict=True))}")
+    return q
+
+
+@dataclass(frozen=True, eq=False)
+class UVMSProblem:
+    """The UVMS planning problem, behind a rollout backend (``ebmbd.backends``).
+
+    Implements the solver's problem protocol: ``decision_shape`` (H, 11),
+    ``evaluate(decisions (N, H, 11)) -> Evaluation(cost (N,), constraints (N, 4))``
+    and ``outputs(decision (H, 11))``.
+    """
+
+    backend: object
+    geometry: task.TaskGeometry
+    horizon: int
+    action_scale: np.ndarray
+    control_weights: np.ndarray
+    ctrl_low: np.ndarray
+    ctrl_high: np.ndarray
+    name: str = "uvms"
+    info: dict = field(default_factory=dict)
+
+    @property
+    def decision_shape(self) -> tuple[int, int]:
+        return (self.horizon, ACTION_DIM)
+
+    @property
+    def uses_host_callbacks(self) -> bool:
+        """True for the native backend: the solver then keeps the batch on one device."""
+        return getattr(self.backend, "uses_host_callbacks", False)
+
+    @property
+    def num_constraints(self) -> int:
+        return len(task.CONSTRAINT_NAMES)
+
+    def actions(self, decision: jnp.ndarray) -> jnp.ndarray:
+        """u = clip(y / action_scale, ctrlrange); any leading shape (..., H, 11)."""
+        dt = decision.dtype
+        u = decision / jnp.asarray(self.action_scale, dt)
+        return jnp.clip(u, jnp.asarray(self.ctrl_low, dt), jnp.asarray(self.ctrl_high, dt))
+
+    def evaluate(self, decisions: jnp.ndarray) -> Evaluation:
+        """J (N,) and the per-part minima of g over x_0..x_H (N, 4) for decisions (N, H, 11)."""
+        u = self.actions(decisions)
+        sens, _ = self.backend.rollout(u)
+        cost = task.trajectory_cost(sens, u, self.geometry, self.control_weights)
+        cons = jnp.min(task.clearance(sens, self.geometry), axis=-2)
+        return Evaluation(cost, cons)
+
+    def outputs(self, decision: jnp.ndarray) -> dict[str, jnp.ndarray]:
+        """``actions`` (H, 11), ``states`` qpos (H+1, 10), ``wrist`` (H+1, 3), ``clearance`` (H+1,),
+        ``success`` and ``final_distance`` (‖ξ_w - r_t‖ at x_H)."""
+        u = self.actions(decision)
+        sens, qpos = self.backend.rollout(u[None])
+        sens, qpos = sens[0], qpos[0]
+        clear = jnp.min(task.clearance(sens, self.geometry), axis=-1)
+        wrist = task.sensor(sens, self.geometry, "wrist_pos")
+        inside = task.wrist_inside(sens, self.geometry)[-1]
+        return {
+            "actions": u,
+            "states": qpos,
+            "wrist": wrist,
+            "clearance": clear,
+            "success": inside & (jnp.min(clear) >= 0),
+            "final_distance": jnp.linalg.norm(wrist[-1] - jnp.asarray(self.geometry.target, wrist.dtype)),
+        }
+
+
+def problem(
+    backend: str = "mujoco",
+    horizon: int = 100,
+    *,
+    timestep: float | None = None,
+    arm_start: tuple[float, float, float] = ARM_START,
+    control_weights=CONTROL_WEIGHTS,
+    **backend_options,
+) -> UVMSProblem:
+    """The UVMS task of Table II.
+
+    Args:
+        backend: ``"mujoco"`` (native rollouts, CPU) or ``"mjx"`` (GPU).
+        horizon: H, number of control steps (each one ``timestep``, 0.03 s by default).
+        timestep: override the model's timestep in seconds.
+        arm_start: the arm joints (E, D, C) at x_0, in rad.
+        control_weights: Λ's diagonal, 11 non-negative numbers.
+        backend_options: passed to the backend, e.g. ``nthread=2`` for ``"mujoco"``.
+    """
+    if isinstance(horizon, bool) or not isinstance(horizon, int | np.integer) or horizon <= 0:
+        raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
+    weights = np.asarray(control_weights, dtype=np.float64)
+    if weights.shape != (ACTION_DIM,) or np.any(weights < 0) or not np.all(np.isfinite(weights)):
+        raise ValueError(
+            f"control_weights must be {ACTION_DIM} non-negative numbers, got {control_weights!r}"
+        )
+    model = load_model(timestep)
+    qpos0 = initial_qpos(model, tuple(arm_start))
+    be = make_backend(backend, model, qpos0, **backend_options)
+    scale = np.array([1.0 / THRUST_SCALE] * NUM_THRUSTERS + [1.0 / JOINT_SCALE] * 3)
+    return UVMSProblem(
+        backend=be,
+        geometry=task.task_geometry(model),
+        horizon=int(horizon),
+        action_scale=scale,
+        control_weights=weights,
+        ctrl_low=model.actuator_ctrlrange[:, 0].copy(),
+        ctrl_high=model.actuator_ctrlrange[:, 1].copy(),
+        info={"backend": backend, "timestep": float(model.opt.timestep), "qpos0": qpos0, "model": model},
+    )
+
+
+def methods() -> dict:
+    """The configured methods of Table II: ``{"mbd": MBD(...), "eb-mbd": EBMBD(...)}``."""
+    from ebmbd.barriers import EmergingBarrier
+    from ebmbd.methods import EBMBD, MBD
+
+    common = dict(num_samples=256, num_steps=100, temperature=1.0)
+    return {
+        "mbd": MBD(**common),
+        "eb-mbd": EBMBD(**common, barrier=EmergingBarrier(c_max=0.3, kappa=0.5, mu=1.0)),
+    }
+
+
+__all__ = ["MODEL_PATH", "UVMSProblem", "problem", "methods", "load_model", "initial_qpos"]
