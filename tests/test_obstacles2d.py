@@ -97,3 +97,16 @@ def test_reported_cost_margin_distance_agree_with_recomputation(table1_runs):
             if abs(g) > 1e-4:
                 assert bool(r.feasible) == (g >= 0)
             np.testing.assert_allclose(r.actions, r.decision / 5.0, rtol=1e-6)
+
+
+@pytest.mark.parametrize("vector", [False, True])
+def test_closed_form_evaluator_matches_generic_rollout(vector):
+    from ebmbd.problems import TrajectoryProblem
+
+    p = obstacles2d.problem(vector_constraint=vector)
+    y = np.random.default_rng(1).normal(size=(16, 70, 2)).astype(np.float32) * 3
+    fast = p.evaluate(y)
+    generic = TrajectoryProblem.evaluate(p, y)
+    np.testing.assert_allclose(fast.cost, generic.cost, rtol=1e-5)
+    np.testing.assert_allclose(fast.constraints, generic.constraints, atol=1e-5)
+    assert fast.constraints.shape == (16, 48 if vector else 1)

@@ -142,22 +142,47 @@ def run(problem, method: Method, key, diagnostics: bool = False):
 _CACHE: dict = {}
 
 
+def batch_devices(problem, method: Method) -> list:
+    """CPU devices a batch is sharded over: all of them for pure-JAX problems and methods.
+
+    XLA runs one CPU computation on one thread, so a batch of seeds is split
+    across the host devices (``ebmbd`` asks JAX for one per core at import,
+    see ``ebmbd._configure_cpu_devices``). Problems or methods that call back
+    into host code (native MuJoCo rollouts, SLSQP projections) manage their own
+    threads and run on one device.
+    """
+    if getattr(problem, "uses_host_callbacks", False) or getattr(method, "uses_host_callbacks", False):
+        return jax.devices()[:1]
+    devices = jax.devices()
+    return devices if devices[0].platform == "cpu" else devices[:1]
+
+
 def _compiled(problem, method: Method, num_seeds: int | None, diagnostics: bool):
-    """AOT-compiled solve for a batch of ``num_seeds`` keys (None: a single key)."""
+    """AOT-compiled solve for a batch of ``num_seeds`` keys (None: a single key).
+
+    Returns the compiled function, its compile time and the input sharding (or None).
+    """
     cache_key = (id(problem), method, num_seeds, diagnostics)
     hit = _CACHE.get(cache_key)
     if hit is not None and hit[0] is problem:
-        return hit[1], 0.0
+        return hit[1], 0.0, hit[2]
     fn = partial(run, problem, method, diagnostics=diagnostics)
+    sharding = None
     if num_seeds is not None:
         fn = jax.vmap(fn)
+        devices = batch_devices(problem, method)
+        if len(devices) > 1 and num_seeds % len(devices) == 0:
+            from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+            sharding = NamedSharding(Mesh(np.array(devices), ("seed",)), PartitionSpec("seed"))
     keys = _keys([0] * (num_seeds or 1))
     arg = keys if num_seeds is not None else keys[0]
     t0 = time.perf_counter()
-    compiled = jax.jit(fn).lower(arg).compile()
+    jitted = jax.jit(fn) if sharding is None else jax.jit(fn, in_shardings=sharding)
+    compiled = jitted.lower(arg).compile()
     compile_s = time.perf_counter() - t0
-    _CACHE[cache_key] = (problem, compiled)
-    return compiled, compile_s
+    _CACHE[cache_key] = (problem, compiled, sharding)
+    return compiled, compile_s, sharding
 
 
 def _keys(seeds) -> jnp.ndarray:
@@ -248,9 +273,11 @@ def solve(problem, method: Method, seed: int = 0, *, diagnostics: bool = False) 
         diagnostics: also record the iterate's cost, margin and value at every step
             (one extra evaluation per step).
     """
+    if getattr(method, "direct", False):  # a direct solver such as ebmbd.DirectNLP: no sampling loop
+        return method.solve(problem, _seed_int(seed))
     _check(problem, method)
     seed = _seed_int(seed)
-    fn, compile_s = _compiled(problem, method, None, diagnostics)
+    fn, compile_s, _ = _compiled(problem, method, None, diagnostics)
     t0 = time.perf_counter()
     out = jax.block_until_ready(fn(_keys([seed])[0]))
     runtime = time.perf_counter() - t0
@@ -265,14 +292,24 @@ def solve_batch(
     Every field of the result has a leading seed axis; ``runtime_s`` is the
     batch's wall time divided by the number of seeds (time per trajectory).
     """
+    if getattr(method, "direct", False):  # a direct solver such as ebmbd.DirectNLP: one solve per seed
+        return method.solve_batch(problem, [_seed_int(s) for s in seeds])
     _check(problem, method)
     seeds = [_seed_int(s) for s in seeds]
     if not seeds:
         raise ValueError("seeds is empty; pass at least one seed, e.g. seeds=range(10)")
-    fn, compile_s = _compiled(problem, method, len(seeds), diagnostics)
+    # pad to a multiple of the device count so the batch splits evenly; padding is dropped
+    num_devices = len(batch_devices(problem, method))
+    padded = seeds + [seeds[-1]] * (-len(seeds) % num_devices)
+    fn, compile_s, sharding = _compiled(problem, method, len(padded), diagnostics)
+    keys = _keys(padded)
+    if sharding is not None:
+        keys = jax.device_put(keys, sharding)
     t0 = time.perf_counter()
-    out = jax.block_until_ready(fn(_keys(seeds)))
+    out = jax.block_until_ready(fn(keys))
     per = (time.perf_counter() - t0) / len(seeds)
+    if len(padded) != len(seeds):
+        out = jax.tree.map(lambda a: a[: len(seeds)], out)
     return _to_result(
         out, np.asarray(seeds), np.full(len(seeds), per), compile_s, method.num_steps, batch=True
     )

@@ -17,12 +17,13 @@ Decision variables are scaled: u = y / 5 (``action_scale``).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ebmbd.problems import TrajectoryProblem
+from ebmbd.problems import Evaluation, TrajectoryProblem
 
 GRID_X = tuple(float(x) for x in range(-6, 9, 2))
 GRID_Y = tuple(float(y) for y in range(-6, 5, 2))
@@ -61,6 +62,43 @@ def circle_distance(circles: jnp.ndarray, vector: bool = False):
         return d if vector else jnp.min(d)
 
     return g
+
+
+@dataclass(frozen=True, eq=False)
+class CircleFieldProblem(TrajectoryProblem):
+    """The 2D task with a closed-form batch evaluator.
+
+    ``evaluate`` computes exactly what ``TrajectoryProblem.evaluate`` computes
+    from the same callables (a test checks they agree), but laid out for XLA:
+    the additive dynamics are a cumulative sum instead of a sequential scan,
+    x and y are separate (N, H) arrays, and the square root of each circle's
+    distance is taken after the minimum over time (√ is monotone, so
+    min_t √d²_t = √(min_t d²_t) holds exactly), which turns (N, H+1, M)
+    square roots into (N, M).
+    """
+
+    def evaluate(self, decisions: jnp.ndarray) -> Evaluation:
+        info = self.info
+        step, (tx, ty) = info["step_size"], info["target"]
+        circles = jnp.asarray(info["circles"], decisions.dtype)
+        u = self.actions(decisions)
+        ux, uy = u[..., 0], u[..., 1]
+        sq = ux * ux + uy * uy
+        moving = sq > 0
+        norm = jnp.sqrt(jnp.where(moving, sq, 1.0))
+        gain = jnp.where(moving, step * jax.nn.sigmoid(0.1 * norm) / norm, 0.0)
+        x0 = self.x0.astype(decisions.dtype)
+        zeros = jnp.zeros(ux.shape[:-1] + (1,), decisions.dtype)
+        px = x0[0] + jnp.concatenate([zeros, jnp.cumsum(gain * ux, axis=-1)], axis=-1)  # (N, H+1)
+        py = x0[1] + jnp.concatenate([zeros, jnp.cumsum(gain * uy, axis=-1)], axis=-1)
+        dist = jnp.sqrt((px - tx) ** 2 + (py - ty) ** 2)
+        unorm = jnp.where(moving, norm, 0.0)
+        cost = jnp.sum(dist[:, 1:-1], axis=-1) + 0.1 * jnp.sum(unorm[:, :-1], axis=-1) + 20.0 * dist[:, -1]
+        d2 = (px[..., None] - circles[:, 0]) ** 2 + (py[..., None] - circles[:, 1]) ** 2  # (N, H+1, M)
+        per_circle = jnp.sqrt(jnp.min(d2, axis=1)) - circles[:, 2]  # (N, M)
+        if info["vector_constraint"]:
+            return Evaluation(cost, per_circle)
+        return Evaluation(cost, jnp.min(per_circle, axis=-1, keepdims=True))
 
 
 def problem(
@@ -109,7 +147,7 @@ def problem(
         stage = jax.vmap(stage_cost)(states[1:-1], actions[:-1])
         return jnp.sum(stage) + terminal_cost(states[-1])
 
-    return TrajectoryProblem(
+    return CircleFieldProblem(
         dynamics=dynamics,
         stage_cost=stage_cost,
         terminal_cost=terminal_cost,
@@ -120,7 +158,14 @@ def problem(
         action_scale=action_scale,
         trajectory_cost=trajectory_cost,
         name="obstacles2d",
-        info={"circles": circles, "start": start, "target": target_arr, "radius": radius},
+        info={
+            "circles": circles,
+            "start": start,
+            "target": target_arr,
+            "radius": radius,
+            "step_size": float(step_size),
+            "vector_constraint": bool(vector_constraint),
+        },
     )
 
 
