@@ -147,7 +147,7 @@ def batch_devices(problem, method: Method) -> list:
 
     XLA runs one CPU computation on one thread, so a batch of seeds is split
     across the host devices (``ebmbd`` asks JAX for one per core at import,
-    see ``ebmbd._configure_cpu_devices``). Problems or methods that call back
+    see ``ebmbd._devices``). Problems or methods that call back
     into host code (native MuJoCo rollouts, SLSQP projections) manage their own
     threads and run on one device.
     """
