@@ -7,4 +7,5 @@ is listed in ``REPRODUCERS``; ``ebmbd reproduce NAME`` runs it.
 REPRODUCERS: dict[str, str] = {
     "table1": "ebmbd.experiments.table1",
     "comparison": "ebmbd.experiments.comparison",
+    "figures": "ebmbd.experiments.figures",
 }

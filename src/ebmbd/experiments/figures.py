@@ -1,0 +1,762 @@
+"""``ebmbd reproduce figures``: the paper's barrier-analysis figures (Fig. 2, 3, 5, 7b) and Theorem 1.
+
+Each figure writes a PNG and the data behind it (JSON, and CSV for curves) to ``--out``:
+
+* ``degradation`` (Fig. 2): MBD on the 2D task, obstacle radius 0.45 against 0.8.
+* ``mountain`` (Fig. 3): relaxed constraint g + c_s, cost Ĵ and normalised density for |x| ≤ 1.
+* ``kappa`` (Fig. 5): dead and constraint-violating samples against diffusion step for
+  several κ (μ = 10, 200 samples, 100 steps, H = 70, 15 seeds), and final cost against κ.
+* ``bound``: Theorem 1's and Lemma 1's bounds against the measured alive fraction on a
+  linear-constraint task where the assumptions of §IV-D hold (Assumption 3 approximately).
+* ``iterates`` (like Fig. 7b): the iterate's trajectory every k steps, MBD and EB-MBD.
+
+Expensive results are kept as records under ``DIR/records/``; ``--resume`` reuses them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ebmbd.experiments import common
+
+FIGURES = ("degradation", "mountain", "kappa", "bound", "iterates")
+KAPPAS = (0.05, 0.5, 1.0, 1.5, 2.0, 10.0)
+TABLE_STEPS = (25, 50, 75, 90, 99)
+DPI = 100
+
+
+# -- arguments ---------------------------------------------------------------------
+
+
+def _csv_floats(text: str) -> tuple[float, ...]:
+    try:
+        vals = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+    if not vals or any(not (math.isfinite(v) and v > 0) for v in vals):
+        raise argparse.ArgumentTypeError(f"expected positive numbers, got {text!r}")
+    return vals
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", required=True, help="output directory (created if missing)")
+    p.add_argument(
+        "--only",
+        default=",".join(FIGURES),
+        help="comma-separated subset of " + ",".join(FIGURES) + " (default: all)",
+    )
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--resume", action="store_true", help="reuse the records already in --out")
+    g.add_argument("--force", action="store_true", help="discard previous records in --out")
+    p.add_argument("--trajectories", type=int, default=50, help="degradation: seeds per radius (50)")
+    p.add_argument("--kappas", type=_csv_floats, default=KAPPAS, help="kappa: the κ values (paper's six)")
+    p.add_argument("--kappa-seeds", type=int, default=15, help="kappa: seeds per κ (15)")
+    p.add_argument("--kappa-samples", type=int, default=200, help="kappa: samples per step (200)")
+    p.add_argument("--kappa-steps", type=int, default=100, help="kappa: diffusion steps (100)")
+    p.add_argument("--bound-seeds", type=int, default=20, help="bound: seeds per schedule (20)")
+    p.add_argument("--bound-steps", type=int, default=100, help="bound: diffusion steps (100)")
+    p.add_argument("--every", type=int, default=10, help="iterates: plot the iterate every k steps (10)")
+    p.add_argument("--iterates-seed", type=int, default=0, help="iterates: the seed (0)")
+
+
+def _check_args(args) -> list[str]:
+    names = [n.strip() for n in str(args.only).split(",") if n.strip()]
+    unknown = [n for n in names if n not in FIGURES]
+    if unknown or not names:
+        raise ValueError(f"--only: unknown figure(s) {unknown}; choose from {', '.join(FIGURES)}")
+    for name in (
+        "trajectories",
+        "kappa_seeds",
+        "kappa_samples",
+        "kappa_steps",
+        "bound_seeds",
+        "bound_steps",
+        "every",
+    ):
+        v = getattr(args, name)
+        if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+            raise ValueError(f"--{name.replace('_', '-')} must be a positive integer, got {v!r}")
+    if args.kappa_steps < 2 or args.bound_steps < 2:
+        raise ValueError("--kappa-steps and --bound-steps must be at least 2")
+    if args.iterates_seed < 0:
+        raise ValueError(f"--iterates-seed must be >= 0, got {args.iterates_seed}")
+    return names
+
+
+# -- records -------------------------------------------------------------------------
+
+
+def _record(out: Path, name: str) -> Path:
+    return out / "records" / f"{name}.json"
+
+
+def _cached(out: Path, name: str, resume: bool, compute):
+    """Load record ``name`` if resuming and present, else compute and write it atomically."""
+    path = _record(out, name)
+    if resume and path.exists():
+        with open(path) as f:
+            return json.load(f)
+    data = compute()
+    common.write_json_atomic(path, data)
+    with open(path) as f:  # the same JSON round trip whether computed or resumed
+        return json.load(f)
+
+
+def _write_csv(path: Path, header: list[str], rows) -> None:
+    lines = [",".join(header)]
+    for r in rows:
+        lines.append(",".join(_fmt(v) for v in r))
+    common.write_text_atomic(path, "\n".join(lines) + "\n")
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float | np.floating):
+        return repr(float(v)) if math.isfinite(v) else str(float(v))
+    return str(v)
+
+
+def _arr(v) -> np.ndarray:
+    """A JSON list back to floats (``common`` writes ±inf as strings and NaN as null)."""
+    a = np.asarray(v, dtype=object)
+    return np.vectorize(common.to_float, otypes=[float])(a) if a.size else np.zeros(a.shape)
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+# -- (a) degradation, Fig. 2 ------------------------------------------------------------
+
+
+def degradation(out: Path, args) -> dict:
+    """MBD (Table I settings) on the 2D map with obstacle radius 0.45 against 0.8."""
+    from ebmbd.envs import obstacles2d
+    from ebmbd.solver import solve_batch
+
+    method = obstacles2d.methods()["mbd"]
+    seeds = list(range(args.trajectories))
+    panels = {}
+    summary = {}
+    for radius in (0.45, 0.8):
+
+        def compute(radius=radius):
+            problem = obstacles2d.problem(radius=radius)
+            res = solve_batch(problem, method, seeds=seeds)
+            fd = obstacles2d.final_distance(res.states, problem.info["target"])
+            return {
+                "radius": radius,
+                "seeds": seeds,
+                "cost": res.cost,
+                "final_distance": fd,
+                "feasible": res.feasible,
+                "margin": res.margin,
+                "states": res.states,
+                "runtime_s": float(np.mean(res.runtime_s)),
+                "compile_s": float(res.compile_s),
+            }
+
+        rec = _cached(out, f"degradation__r{radius}__seeds{len(seeds)}", args.resume, compute)
+        cost, fd = _arr(rec["cost"]), _arr(rec["final_distance"])
+        feas = np.asarray(rec["feasible"], bool)
+        summary[str(radius)] = {
+            "trajectories": len(cost),
+            "mean_cost": float(np.mean(cost)),
+            "mean_final_distance": float(np.mean(fd)),
+            "feasible_pct": 100.0 * float(np.mean(feas)),
+            "reached_pct": 100.0 * float(np.mean(fd < 0.5)),
+        }
+        s = summary[str(radius)]
+        title = (
+            f"MBD, radius {radius}: cost {s['mean_cost']:.0f}, final dist {s['mean_final_distance']:.2f}, "
+            f"{s['feasible_pct']:.0f}% feasible"
+        )
+        panels[title] = {"paths": [np.asarray(p) for p in rec["states"]], "feasible": list(feas)}
+        rows = zip(rec["seeds"], cost, fd, feas.astype(int), _arr(rec["margin"]), strict=True)
+        _write_csv(
+            out / f"degradation_r{radius}.csv",
+            ["seed", "cost", "final_distance", "feasible", "margin"],
+            rows,
+        )
+    from ebmbd.envs.obstacles2d import grid_circles
+    from ebmbd.plotting import draw_map, draw_paths
+
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(9.6, 4.6))
+    for ax, (title, d), radius in zip(axes, panels.items(), (0.45, 0.8), strict=True):
+        draw_map(ax, grid_circles(radius), (-1.0, -2.0), (5.0, 3.0))
+        draw_paths(ax, d["paths"], d["feasible"], alpha=0.35, lw=1.0)
+        ax.set_title(title, fontsize=8)
+    fig.suptitle(
+        f"Fig. 2: MBD degrades as obstacles grow ({args.trajectories} trajectories each)", fontsize=10
+    )
+    fig.tight_layout()
+    fig.savefig(out / "degradation.png", dpi=DPI)
+    plt.close(fig)
+    data = {"settings": _method_settings(method), "rows": summary}
+    common.write_json_atomic(out / "degradation.json", data)
+    return data
+
+
+# -- (b) mountain plot, Fig. 3 ------------------------------------------------------------
+
+
+MOUNTAIN = {"c_max": 1.0, "kappa": 1.0, "mu": 0.3, "temperature": 0.3, "x_goal": 1.6, "num_steps": 100}
+
+
+def mountain_data(progress=(0.0, 0.5, 0.8, 0.95, 1.0), grid=601) -> dict:
+    """g(x) = 1 - |x| (|x| ≤ 1), J(x) = ½(x - x_goal)², b = -μ log(g + c_s): curves at several s.
+
+    Returns x, and per progress p: c_s, g + c_s, Ĵ = J + b (inf where dead) and the density
+    exp(-Ĵ/λ) normalised to integrate to 1 on the grid. Uses :func:`ebmbd.barriers.barrier_cost`
+    and :class:`ebmbd.EmergingBarrier`'s offset law, exactly as the solver does.
+    """
+    import jax.numpy as jnp
+
+    from ebmbd.barriers import EmergingBarrier, barrier_cost
+
+    cfg = MOUNTAIN
+    barrier = EmergingBarrier(c_max=cfg["c_max"], kappa=cfg["kappa"], mu=cfg["mu"])
+    x = np.linspace(-2.5, 2.5, grid)
+    g = 1.0 - np.abs(x)
+    j = 0.5 * (x - cfg["x_goal"]) ** 2
+    S = cfg["num_steps"]
+    curves = []
+    for p in progress:
+        k = int(round(p * (S - 1)))
+        c = float(barrier.offset(k, S))
+        b = np.asarray(barrier_cost(jnp.asarray(g[:, None]), c, barrier.mu), dtype=np.float64)
+        j_hat = j + b
+        logits = np.where(np.isfinite(j_hat), -j_hat / cfg["temperature"], -np.inf)
+        dens = np.exp(logits - np.max(logits))
+        dens /= np.trapezoid(dens, x)
+        curves.append({"progress": p, "k": k, "offset": c, "relaxed": g + c, "j_hat": j_hat, "density": dens})
+    return {"settings": dict(cfg), "x": x, "g": g, "J": j, "curves": curves}
+
+
+def mountain(out: Path, args) -> dict:
+    data = mountain_data()
+    common.write_json_atomic(out / "mountain.json", data)
+    x = np.asarray(data["x"])
+    rows = []
+    for c in data["curves"]:
+        for xi, r, jh, d in zip(x, c["relaxed"], c["j_hat"], c["density"], strict=True):
+            rows.append([c["progress"], c["offset"], xi, r, jh, d])
+    _write_csv(out / "mountain.csv", ["progress", "offset", "x", "g_plus_c", "j_hat", "density"], rows)
+    plt = _plt()
+    fig, axes = plt.subplots(3, 1, figsize=(6.4, 7.2), sharex=True)
+    cmap = plt.get_cmap("viridis")
+    n = len(data["curves"])
+    for i, c in enumerate(data["curves"]):
+        col = cmap(i / max(n - 1, 1))
+        lab = f"c_s = {c['offset']:.2f} (progress {c['progress']:.2f})"
+        axes[0].plot(x, c["relaxed"], color=col, label=lab)
+        jh = np.where(np.isfinite(c["j_hat"]), c["j_hat"], np.nan)
+        axes[1].plot(x, jh, color=col)
+        axes[2].plot(x, c["density"], color=col)
+    axes[0].axhline(0, color="k", lw=0.8)
+    axes[0].set_ylabel("g(x) + c_s")
+    axes[0].legend(fontsize=7)
+    axes[1].plot(x, data["J"], "k--", lw=0.8, label="J (no barrier)")
+    axes[1].set_ylim(-1, 8)
+    axes[1].set_ylabel("Ĵ = J + b(x, s)")
+    axes[1].legend(fontsize=7)
+    axes[2].set_ylabel("normalised density")
+    axes[2].set_xlabel("x")
+    for ax in axes:
+        ax.axvspan(-1, 1, color="tab:green", alpha=0.08)
+        ax.grid(alpha=0.25)
+    s = data["settings"]
+    fig.suptitle(
+        f"Fig. 3: |x| ≤ 1, J = ½(x - {s['x_goal']})², μ = {s['mu']}, λ = {s['temperature']}, "
+        f"κ = {s['kappa']}",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    fig.savefig(out / "mountain.png", dpi=DPI)
+    plt.close(fig)
+    return {"settings": data["settings"], "offsets": [c["offset"] for c in data["curves"]]}
+
+
+# -- (c) κ sweep, Fig. 5 ------------------------------------------------------------------
+
+
+def kappa_methods(kappas, num_samples: int, num_steps: int) -> dict:
+    """The authors' κ-sweep configuration (numbers.md): μ = 10, c_max = 0.8, λ = 0.01; plus MBD."""
+    from ebmbd.barriers import EmergingBarrier
+    from ebmbd.methods import EBMBD, MBD
+
+    base = dict(num_samples=num_samples, num_steps=num_steps, temperature=0.01)
+    out = {
+        f"kappa={k:g}": EBMBD(**base, barrier=EmergingBarrier(c_max=0.8, kappa=k, mu=10.0)) for k in kappas
+    }
+    out["mbd"] = MBD(**base)
+    return out
+
+
+def kappa_sweep(out: Path, args) -> dict:
+    from ebmbd.envs import obstacles2d
+    from ebmbd.solver import solve_batch
+
+    problem = obstacles2d.problem(target=(3.0, 5.0), horizon=70)
+    methods = kappa_methods(args.kappas, args.kappa_samples, args.kappa_steps)
+    seeds = list(range(args.kappa_seeds))
+    S = args.kappa_steps
+    recs = {}
+    for name, method in methods.items():
+
+        def compute(method=method):
+            res = solve_batch(problem, method, seeds=seeds)
+            h = res.history
+            return {
+                "seeds": seeds,
+                "dead_pct": 100 * (1 - np.mean(h.alive_fraction, axis=0)),
+                "violating_pct": 100 * (1 - np.mean(h.feasible_fraction, axis=0)),
+                "cost": res.cost,
+                "feasible": res.feasible,
+                "iterate_feasible": res.iterate_feasible,
+                "offset": h.offset[0],
+                "runtime_s": float(np.mean(res.runtime_s)),
+                "compile_s": float(res.compile_s),
+            }
+
+        tag = f"kappa__{name}__n{args.kappa_samples}_s{S}_seeds{len(seeds)}"
+        recs[name] = _cached(out, tag, args.resume, compute)
+    steps = [k for k in TABLE_STEPS if k < S] or [S - 1]
+    table = {}
+    for name, r in recs.items():
+        cost = _arr(r["cost"])
+        dead, viol = _arr(r["dead_pct"]), _arr(r["violating_pct"])
+        table[name] = {
+            "kappa": None if name == "mbd" else float(name.split("=")[1]),
+            "dead_pct": {str(k): float(dead[k]) for k in steps},
+            "violating_pct": {str(k): float(viol[k]) for k in steps},
+            "final_cost_mean": float(np.mean(cost)),
+            "final_cost_ci95": common.mean_ci(cost)[1],
+            "feasible_pct": 100.0 * float(np.mean(r["feasible"])),
+        }
+    rows = []
+    for name, r in recs.items():
+        for k, (d, v, c) in enumerate(
+            zip(_arr(r["dead_pct"]), _arr(r["violating_pct"]), r["offset"], strict=True)
+        ):
+            rows.append([name, k, d, v, common.to_float(c)])
+    _write_csv(out / "kappa_sweep.csv", ["config", "step", "dead_pct", "violating_pct", "offset"], rows)
+    settings = {
+        "target": [3.0, 5.0],
+        "horizon": 70,
+        "seeds": len(seeds),
+        "methods": {n: _method_settings(m) for n, m in methods.items()},
+    }
+    data = {"settings": settings, "table_steps": steps, "rows": table}
+    common.write_json_atomic(out / "kappa_sweep.json", data)
+    common.write_text_atomic(out / "kappa_sweep.md", kappa_markdown(table, steps))
+    _plot_kappa(out, recs, table, S, len(seeds))
+    return data
+
+
+def kappa_markdown(table: dict, steps) -> str:
+    header = ["config"] + [f"dead k={k}" for k in steps] + [f"viol. k={k}" for k in steps]
+    header += ["final cost (±95% CI)", "feasible"]
+    body = []
+    for name, r in table.items():
+        body.append(
+            [name]
+            + [f"{r['dead_pct'][str(k)]:.0f} %" for k in steps]
+            + [f"{r['violating_pct'][str(k)]:.0f} %" for k in steps]
+            + [f"{r['final_cost_mean']:.1f} ± {r['final_cost_ci95']:.1f}", f"{r['feasible_pct']:.0f} %"]
+        )
+    return common.markdown_table(header, body)
+
+
+def _plot_kappa(out: Path, recs: dict, table: dict, S: int, n_seeds: int) -> None:
+    plt = _plt()
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
+    names = [n for n in recs if n != "mbd"]
+    cmap = plt.get_cmap("plasma")
+    steps = np.arange(S)
+    for i, n in enumerate(names):
+        col = cmap(0.85 * i / max(len(names) - 1, 1))
+        axes[0].plot(steps, _arr(recs[n]["dead_pct"]), color=col, label=f"κ = {n.split('=')[1]}")
+        axes[1].plot(steps, _arr(recs[n]["violating_pct"]), color=col)
+    if "mbd" in recs:
+        for ax, key in ((axes[0], "dead_pct"), (axes[1], "violating_pct")):
+            ax.plot(steps, _arr(recs["mbd"][key]), "k--", lw=1, label="MBD")
+    axes[0].set_title("dead samples: g + c_s ≤ 0 (zero weight)", fontsize=9)
+    axes[1].set_title("constraint-violating samples: g < 0", fontsize=9)
+    for ax in axes[:2]:
+        ax.set_xlabel("reverse diffusion step k")
+        ax.set_ylabel("% of samples")
+        ax.set_ylim(-3, 103)
+        ax.grid(alpha=0.25)
+    axes[0].legend(fontsize=7)
+    ks = [table[n]["kappa"] for n in names]
+    mc = [table[n]["final_cost_mean"] for n in names]
+    ci = [table[n]["final_cost_ci95"] for n in names]
+    feas = [table[n]["feasible_pct"] for n in names]
+    axes[2].errorbar(ks, mc, yerr=np.nan_to_num(ci), fmt="o-", color="tab:blue", capsize=3)
+    for k, c, f in zip(ks, mc, feas, strict=True):
+        axes[2].annotate(f"{f:.0f}% feas.", (k, c), textcoords="offset points", xytext=(4, 6), fontsize=7)
+    if "mbd" in table:
+        axes[2].axhline(table["mbd"]["final_cost_mean"], color="k", ls="--", lw=1, label="MBD")
+        axes[2].legend(fontsize=7)
+    axes[2].set_xscale("log")
+    axes[2].set_xlabel("κ")
+    axes[2].set_ylabel("mean final cost")
+    axes[2].set_title("final cost against κ", fontsize=9)
+    axes[2].grid(alpha=0.25)
+    fig.suptitle(f"Fig. 5: κ sweep, μ = 10, 2D task, target (3, 5), mean of {n_seeds} seeds", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out / "kappa_sweep.png", dpi=DPI)
+    plt.close(fig)
+
+
+# -- (d) Theorem 1 against measurement ------------------------------------------------------
+
+
+BOUND_TASK = {"dim": 4, "b": 1.0, "L": 1.0, "eps": 0.1, "mu": 0.02, "temperature": 0.01, "c_max": 0.5}
+BOUND_KAPPAS = (2.0, 6.0)
+
+
+def bound_task():
+    """Linear constraint g = wᵀx + b, ‖w‖ = 1, and J = L wᵀx + ε/2 ‖(I - wwᵀ)x‖².
+
+    Every assumption of Theorem 1 holds exactly except Assumption 3 (the iterate sits at
+    the minimiser of the previous step's Ĵ), which the run only approximates:
+    ∇J = L w + ε(I - wwᵀ)x is ε-Lipschitz (M_J = ε), ‖∇J(0)‖ = L, and the minimiser of
+    J + b(·, c) is x* = (μ/L - c - b) w, so ‖x*‖ ≤ R = b + c_max - μ/L (for b > μ/L) and
+    L_J = L + εR. Returns (problem, w, constants).
+    """
+    import jax.numpy as jnp
+
+    from ebmbd.problems import Problem
+
+    t = BOUND_TASK
+    d = t["dim"]
+    w = np.ones(d) / math.sqrt(d)
+    wj = jnp.asarray(w, jnp.float32)
+    L, eps, b = t["L"], t["eps"], t["b"]
+
+    def cost(x):
+        par = wj @ x
+        perp = x - par * wj
+        return L * par + 0.5 * eps * jnp.sum(perp * perp)
+
+    problem = Problem(cost=cost, constraint=lambda x: wj @ x + b, dim=d, name="linear-barrier-task")
+    radius = b + t["c_max"] - t["mu"] / L
+    from ebmbd.analysis import lipschitz_bound
+
+    consts = {"R": radius, "L_J": lipschitz_bound(L, eps, radius), "M_J": eps, "grad_J_at_0": L}
+    return problem, w, consts
+
+
+def bound_figure(out: Path, args) -> dict:
+    from ebmbd import analysis as A
+    from ebmbd.barriers import EmergingBarrier
+    from ebmbd.methods import EBMBD
+    from ebmbd.solver import solve_batch
+
+    t = BOUND_TASK
+    problem, w, consts = bound_task()
+    seeds = list(range(args.bound_seeds))
+    results = {}
+    for kappa in BOUND_KAPPAS:
+        method = EBMBD(
+            num_samples=200,
+            num_steps=args.bound_steps,
+            temperature=t["temperature"],
+            barrier=EmergingBarrier(c_max=t["c_max"], kappa=kappa, mu=t["mu"]),
+        )
+
+        def compute(method=method):
+            res = solve_batch(problem, method, seeds=seeds, diagnostics=True)
+            x = A.sampling_iterates(problem, method, res)
+            s = A.step_schedule(method)
+            g = x @ w + t["b"]
+            alive = np.asarray(res.history.alive_fraction, dtype=np.float64)
+            lemma = A.lemma1_bound(x, g, s.offset, s.alpha_bar, batch_dims=2)
+            exact = A.alive_probability_linear(x, w, t["b"], s.offset, s.alpha_bar)
+            th = A.theorem1_schedule(method, consts["L_J"], consts["R"])
+            th_wm = A.theorem1_schedule(method, consts["L_J"], consts["R"], assumption="weighted_mean")
+            layer = np.full_like(g, np.nan)
+            layer[:, 1:] = g[:, 1:] + s.offset[None, :-1]  # g(x_s) + c_{s+1}
+            n = method.num_samples
+            # one-sided binomial test of "alive ≥ Theorem 1" at every (seed, step), level 1e-3 each
+            from scipy.stats import binom
+
+            pv = binom.cdf(np.rint(alive[:, 1:] * n), n, th[None, 1:])
+            return {
+                "kappa": float(method.barrier.kappa),
+                "alive_mean": alive.mean(0),
+                "alive_q05": np.quantile(alive, 0.05, axis=0),
+                "alive_q95": np.quantile(alive, 0.95, axis=0),
+                "exact_mean": exact.mean(0),
+                "lemma1_mean": lemma.mean(0),
+                "theorem1": th,
+                "theorem1_weighted_mean": th_wm,
+                "layer_mean": np.concatenate([[np.nan], layer[:, 1:].mean(0)]),
+                "layer_min": np.concatenate([[np.nan], layer[:, 1:].min(0)]),
+                "offset": s.offset,
+                "sigma": s.sigma,
+                "frac_steps_below_theorem1": float(np.mean(pv < 1e-3)),
+                "frac_steps_layer_below_mu_over_LJ": float(np.mean(layer[:, 1:] < t["mu"] / consts["L_J"])),
+                "lemma1_rejected": float(np.mean(binom.cdf(np.rint(alive * n), n, lemma) < 1e-3)),
+                "feasible_pct": 100.0 * float(np.mean(res.feasible)),
+                "cost_mean": float(np.mean(res.cost)),
+            }
+
+        tag = f"bound__kappa{kappa:g}__s{args.bound_steps}_seeds{len(seeds)}"
+        results[f"{kappa:g}"] = _cached(out, tag, args.resume, compute)
+    rows = []
+    for kap, r in results.items():
+        for k in range(args.bound_steps):
+            rows.append(
+                [kap, k]
+                + [
+                    common.to_float(r[key][k])
+                    for key in (
+                        "alive_mean",
+                        "exact_mean",
+                        "lemma1_mean",
+                        "theorem1",
+                        "theorem1_weighted_mean",
+                        "layer_mean",
+                        "layer_min",
+                        "offset",
+                        "sigma",
+                    )
+                ]
+            )
+    _write_csv(
+        out / "bound.csv",
+        [
+            "kappa",
+            "step",
+            "alive_mean",
+            "exact_mean",
+            "lemma1_mean",
+            "theorem1",
+            "theorem1_weighted_mean",
+            "layer_mean",
+            "layer_min",
+            "offset",
+            "sigma",
+        ],
+        rows,
+    )
+    data = {"task": {**t, **consts}, "seeds": len(seeds), "steps": args.bound_steps}
+    data["summary"] = {
+        kap: {
+            key: r[key]
+            for key in (
+                "frac_steps_below_theorem1",
+                "frac_steps_layer_below_mu_over_LJ",
+                "lemma1_rejected",
+                "feasible_pct",
+                "cost_mean",
+            )
+        }
+        for kap, r in results.items()
+    }
+    common.write_json_atomic(out / "bound.json", data)
+    _plot_bound(out, results, consts, len(seeds))
+    return data
+
+
+def _plot_bound(out: Path, results: dict, consts: dict, n_seeds: int) -> None:
+    plt = _plt()
+    t = BOUND_TASK
+    fig, axes = plt.subplots(2, len(results), figsize=(6 * len(results), 6.6), sharex=True, squeeze=False)
+    for j, (kap, r) in enumerate(results.items()):
+        ax = axes[0, j]
+        steps = np.arange(len(r["alive_mean"]))
+        ax.fill_between(steps, _arr(r["alive_q05"]), _arr(r["alive_q95"]), color="tab:blue", alpha=0.2)
+        ax.plot(
+            steps, _arr(r["alive_mean"]), color="tab:blue", label="measured alive fraction (mean, 5-95 %)"
+        )
+        ax.plot(steps, _arr(r["exact_mean"]), color="tab:cyan", ls=":", label="exact P(alive) at the iterate")
+        ax.plot(steps, _arr(r["lemma1_mean"]), color="tab:green", ls="--", label="Lemma 1 at the iterate")
+        ax.plot(steps, _arr(r["theorem1"]), color="tab:red", lw=2, label="Theorem 1 (paper, x_s = x*)")
+        ax.plot(
+            steps,
+            _arr(r["theorem1_weighted_mean"]),
+            color="tab:orange",
+            lw=1.5,
+            ls="-.",
+            label="Theorem 1 (weighted mean = x*)",
+        )
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_ylabel("P(sample alive)")
+        ax.set_title(
+            f"κ = {kap}: measured below Theorem 1 (p < 1e-3) at "
+            f"{100 * r['frac_steps_below_theorem1']:.1f} % of seed-steps",
+            fontsize=9,
+        )
+        ax.grid(alpha=0.25)
+        if j == 0:
+            ax.legend(fontsize=7, loc="lower left")
+        ax = axes[1, j]
+        ax.semilogy(steps, _arr(r["layer_mean"]), color="tab:blue", label="g(x_s) + c_{s+1}, mean over seeds")
+        ax.semilogy(steps, _arr(r["layer_min"]), color="tab:blue", ls=":", label="min over seeds")
+        ax.axhline(t["mu"] / consts["L_J"], color="tab:red", label="μ/L_J (Theorem 1's boundary layer)")
+        ax.set_xlabel("reverse diffusion step k")
+        ax.set_ylabel("distance to relaxed boundary")
+        ax.set_title("Assumption 3 check: g(x*) + c_{s+1} ≥ μ/L_J", fontsize=9)
+        ax.grid(alpha=0.25, which="both")
+        if j == 0:
+            ax.legend(fontsize=7)
+    fig.suptitle(
+        f"Theorem 1 vs measurement: g = wᵀx + b, J = L wᵀx + ε/2‖x⊥‖², d = {t['dim']}, μ = {t['mu']}, "
+        f"L_J = {consts['L_J']:.3f}, R = {consts['R']:.3f}, {n_seeds} seeds × 200 samples",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    fig.savefig(out / "bound.png", dpi=DPI)
+    plt.close(fig)
+
+
+# -- (e) intermediate iterates, like Fig. 7b --------------------------------------------------
+
+
+def iterates_methods() -> dict:
+    """The authors' figure settings (numbers.md): 440 samples, λ = 0.1, μ = 10, κ = 0.4."""
+    from ebmbd.barriers import EmergingBarrier
+    from ebmbd.methods import EBMBD, MBD
+
+    base = dict(num_samples=440, num_steps=100, temperature=0.1)
+    return {
+        "mbd": MBD(**base),
+        "eb-mbd": EBMBD(**base, barrier=EmergingBarrier(c_max=0.8, kappa=0.4, mu=10.0)),
+    }
+
+
+def iterates(out: Path, args) -> dict:
+    import jax
+
+    from ebmbd.envs import obstacles2d
+    from ebmbd.solver import solve
+
+    problem = obstacles2d.problem(target=(3.0, 5.0))
+    methods = iterates_methods()
+    recs = {}
+    for name in ("mbd", "eb-mbd"):
+        method = methods[name]
+
+        def compute(method=method):
+            res = solve(problem, method, seed=args.iterates_seed, diagnostics=True)
+            its = np.asarray(res.history.iterates)
+            S = its.shape[0]
+            ks = sorted(set(range(args.every - 1, S, args.every)) | {S - 1})
+            states = jax.jit(jax.vmap(lambda y: problem.outputs(y)["states"]))(its[ks])
+            return {
+                "steps": ks,
+                "states": np.asarray(states),
+                "iterate_margin": np.asarray(res.history.iterate_margin)[ks],
+                "iterate_cost": np.asarray(res.history.iterate_cost)[ks],
+                "returned_states": res.states,
+                "cost": float(res.cost),
+                "feasible": bool(res.feasible),
+            }
+
+        tag = f"iterates__{name}__seed{args.iterates_seed}_every{args.every}"
+        recs[name] = _cached(out, tag, args.resume, compute)
+    rows = []
+    for name, r in recs.items():
+        for k, m, c in zip(r["steps"], r["iterate_margin"], r["iterate_cost"], strict=True):
+            rows.append([name, k, common.to_float(m), common.to_float(c)])
+    _write_csv(out / "iterates.csv", ["method", "step", "iterate_margin", "iterate_cost"], rows)
+    plt = _plt()
+    from ebmbd.plotting import draw_map
+
+    info = problem.info
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.8))
+    cmap = plt.get_cmap("Reds")
+    for ax, (name, r) in zip(axes, recs.items(), strict=True):
+        draw_map(ax, info["circles"], info["start"], info["target"])
+        steps = r["steps"]
+        S = steps[-1] + 1
+        for k, st in zip(steps, r["states"], strict=True):
+            st = np.asarray(st)
+            f = (k + 1) / S
+            ax.plot(st[:, 0], st[:, 1], color=cmap(0.25 + 0.75 * f), lw=0.4 + 2.2 * f, zorder=3)
+        ax.set_title(
+            f"{name}: iterate every {args.every} steps, seed {args.iterates_seed}; "
+            f"final cost {r['cost']:.0f}, {'feasible' if r['feasible'] else 'infeasible'}",
+            fontsize=8,
+        )
+    fig.suptitle(
+        "Intermediate iterates (like Fig. 7b), 2D task, target (3, 5), 440 samples, λ = 0.1: "
+        "wider and redder towards the end",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    fig.savefig(out / "iterates.png", dpi=DPI)
+    plt.close(fig)
+    data = {
+        "settings": {n: _method_settings(methods[n]) for n in recs},
+        "seed": args.iterates_seed,
+        "every": args.every,
+        "rows": {
+            n: {"steps": r["steps"], "cost": r["cost"], "feasible": r["feasible"]} for n, r in recs.items()
+        },
+    }
+    common.write_json_atomic(out / "iterates.json", data)
+    return data
+
+
+# -- driver ----------------------------------------------------------------------------------
+
+
+def _method_settings(method) -> dict:
+    return json.loads(json.dumps(dataclasses.asdict(method), default=str))
+
+
+RUNNERS = {
+    "degradation": degradation,
+    "mountain": mountain,
+    "kappa": kappa_sweep,
+    "bound": bound_figure,
+    "iterates": iterates,
+}
+OUTPUTS = {
+    "degradation": "degradation.png",
+    "mountain": "mountain.png",
+    "kappa": "kappa_sweep.png",
+    "bound": "bound.png",
+    "iterates": "iterates.png",
+}
+
+
+def main(args: argparse.Namespace) -> int:
+    names = _check_args(args)
+    out = common.prepare_out_dir(args.out, force=args.force, resume=args.resume)
+    timings = {}
+    for name in names:
+        t0 = time.perf_counter()
+        data = RUNNERS[name](out, args)
+        timings[name] = time.perf_counter() - t0
+        print(f"{name}: wrote {out / OUTPUTS[name]} in {timings[name]:.1f} s")
+        if name == "kappa":
+            print(kappa_markdown(data["rows"], data["table_steps"]))
+        if name == "degradation":
+            for r, row in data["rows"].items():
+                print(
+                    f"  radius {r}: mean cost {row['mean_cost']:.1f}, final distance "
+                    f"{row['mean_final_distance']:.3f}, feasible {row['feasible_pct']:.0f} %"
+                )
+        if name == "bound":
+            for kap, row in data["summary"].items():
+                print(f"  κ = {kap}: " + ", ".join(f"{k} {v:.4g}" for k, v in row.items()))
+    common.write_json_atomic(out / "figures_timings.json", timings)
+    return 0
