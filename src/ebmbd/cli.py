@@ -128,6 +128,13 @@ def _list(args) -> int:
     return 0
 
 
+def _unavailable(name: str, error: ImportError):
+    def run(args) -> int:
+        raise RuntimeError(f"reproduce {name} is unavailable here: {error}")
+
+    return run
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ebmbd", description="Emerging-Barrier Model-Based Diffusion")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -151,7 +158,12 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("reproduce", help="reproduce a table or figure of the paper")
     rsub = r.add_subparsers(dest="experiment", required=True, metavar="NAME")
     for name, module in REPRODUCERS.items():
-        mod = importlib.import_module(module)
+        try:
+            mod = importlib.import_module(module)
+        except ImportError as e:  # one broken or optional reproduction must not disable the whole CLI
+            ep = rsub.add_parser(name, help=f"unavailable: {e}")
+            ep.set_defaults(func=_unavailable(name, e), accepts_any=True)
+            continue
         ep = rsub.add_parser(name, help=(mod.__doc__ or "").strip().splitlines()[0])
         mod.add_arguments(ep)
         ep.set_defaults(func=mod.main)
@@ -165,7 +177,9 @@ def main(argv: list[str] | None = None) -> int:
     from ebmbd.experiments.common import RunDirError
 
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra and not getattr(args, "accepts_any", False):
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
     previous = _terminate_as_interrupt()
     try:
         return int(args.func(args) or 0)
