@@ -110,3 +110,38 @@ def test_closed_form_evaluator_matches_generic_rollout(vector):
     np.testing.assert_allclose(fast.cost, generic.cost, rtol=1e-5)
     np.testing.assert_allclose(fast.constraints, generic.constraints, atol=1e-5)
     assert fast.constraints.shape == (16, 48 if vector else 1)
+
+
+def test_sdf_grid_is_a_certified_lower_bound_within_sqrt2_h():
+    h = 0.05
+    exact = obstacles2d.problem(horizon=8)
+    grid = obstacles2d.problem(horizon=8, sdf_resolution=h)
+    y = np.random.default_rng(2).normal(size=(256, 8, 2)).astype(np.float32) * 6
+    ge = np.asarray(exact.evaluate(y).constraints[:, 0])
+    gg = np.asarray(grid.evaluate(y).constraints[:, 0])
+    assert np.all(gg <= ge + 1e-5)
+    assert np.all(ge - gg <= np.sqrt(2) * h + 1e-5)
+    assert np.any(ge < 0) and np.any(ge > 0)  # the sample covers both verdicts
+    assert not np.any((gg >= 0) & (ge < 0))
+    pts = np.random.default_rng(3).uniform(-12, 14, size=(2, 5000)).astype(np.float32)
+    sdf = grid.info["sdf_grid"]
+    lb = np.asarray(sdf.lower_bound(pts[0], pts[1]))
+    c = grid.info["circles"]
+    true = (np.hypot(pts[0][:, None] - c[:, 0], pts[1][:, None] - c[:, 1]) - c[:, 2]).min(axis=1)
+    assert np.all(lb <= true + 1e-5)  # a lower bound everywhere, inside and outside the grid
+    ny, nx = sdf.values.shape
+    inside = (
+        (pts[0] >= sdf.x_min)
+        & (pts[0] <= sdf.x_min + (nx - 1) * h)
+        & (pts[1] >= sdf.y_min)
+        & (pts[1] <= sdf.y_min + (ny - 1) * h)
+    )
+    assert inside.sum() > 1000 and (~inside).sum() > 100
+    assert np.all(true[inside] - lb[inside] <= np.sqrt(2) * h + 1e-5)  # and tight inside
+
+
+def test_sdf_grid_rejects_bad_resolution():
+    with pytest.raises(ValueError, match="sdf_resolution must be positive"):
+        obstacles2d.problem(sdf_resolution=0.0)
+    with pytest.raises(ValueError, match="coarser"):
+        obstacles2d.problem(sdf_resolution=1e-4)

@@ -142,47 +142,55 @@ def run(problem, method: Method, key, diagnostics: bool = False):
 _CACHE: dict = {}
 
 
-def batch_devices(problem, method: Method) -> list:
+def _calls_host(fn, arg) -> bool:
+    """Whether tracing ``fn(arg)`` hits a host callback (native MuJoCo, SLSQP projections)."""
+    return "callback" in str(jax.make_jaxpr(fn)(arg))
+
+
+def batch_devices(problem, method: Method, host_callbacks: bool) -> list:
     """CPU devices a batch is sharded over: all of them for pure-JAX problems and methods.
 
     XLA runs one CPU computation on one thread, so a batch of seeds is split
     across the host devices (``ebmbd`` asks JAX for one per core at import,
-    see ``ebmbd._devices``). Problems or methods that call back
-    into host code (native MuJoCo rollouts, SLSQP projections) manage their own
-    threads and run on one device.
+    see ``ebmbd._devices``). Computations that call back into host code
+    (native MuJoCo rollouts, SLSQP projections) manage their own threads and
+    run on one device: a callback that itself runs JAX would otherwise wait on
+    the other device's collective and deadlock.
     """
-    if getattr(problem, "uses_host_callbacks", False) or getattr(method, "uses_host_callbacks", False):
+    if host_callbacks:
         return jax.devices()[:1]
     devices = jax.devices()
     return devices if devices[0].platform == "cpu" else devices[:1]
 
 
 def _compiled(problem, method: Method, num_seeds: int | None, diagnostics: bool):
-    """AOT-compiled solve for a batch of ``num_seeds`` keys (None: a single key).
+    """AOT-compiled solve for ``num_seeds`` keys (None: a single unbatched key).
 
-    Returns the compiled function, its compile time and the input sharding (or None).
+    Returns ``(fn, compile_s, sharding, batch)``: a sharded batch is padded to
+    ``batch`` keys, a multiple of the device count (the padding is dropped).
     """
     cache_key = (id(problem), method, num_seeds, diagnostics)
     hit = _CACHE.get(cache_key)
     if hit is not None and hit[0] is problem:
-        return hit[1], 0.0, hit[2]
+        return hit[1], 0.0, hit[2], hit[3]
     fn = partial(run, problem, method, diagnostics=diagnostics)
-    sharding = None
+    sharding, batch = None, num_seeds
     if num_seeds is not None:
+        devices = batch_devices(problem, method, _calls_host(fn, _keys([0])[0]))
         fn = jax.vmap(fn)
-        devices = batch_devices(problem, method)
-        if len(devices) > 1 and num_seeds % len(devices) == 0:
+        if len(devices) > 1:
             from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
             sharding = NamedSharding(Mesh(np.array(devices), ("seed",)), PartitionSpec("seed"))
-    keys = _keys([0] * (num_seeds or 1))
+            batch = num_seeds + (-num_seeds % len(devices))
+    keys = _keys([0] * (batch or 1))
     arg = keys if num_seeds is not None else keys[0]
     t0 = time.perf_counter()
     jitted = jax.jit(fn) if sharding is None else jax.jit(fn, in_shardings=sharding)
     compiled = jitted.lower(arg).compile()
     compile_s = time.perf_counter() - t0
-    _CACHE[cache_key] = (problem, compiled, sharding)
-    return compiled, compile_s, sharding
+    _CACHE[cache_key] = (problem, compiled, sharding, batch)
+    return compiled, compile_s, sharding, batch
 
 
 def _keys(seeds) -> jnp.ndarray:
@@ -277,7 +285,7 @@ def solve(problem, method: Method, seed: int = 0, *, diagnostics: bool = False) 
         return method.solve(problem, _seed_int(seed))
     _check(problem, method)
     seed = _seed_int(seed)
-    fn, compile_s, _ = _compiled(problem, method, None, diagnostics)
+    fn, compile_s, _, _ = _compiled(problem, method, None, diagnostics)
     t0 = time.perf_counter()
     out = jax.block_until_ready(fn(_keys([seed])[0]))
     runtime = time.perf_counter() - t0
@@ -298,10 +306,8 @@ def solve_batch(
     seeds = [_seed_int(s) for s in seeds]
     if not seeds:
         raise ValueError("seeds is empty; pass at least one seed, e.g. seeds=range(10)")
-    # pad to a multiple of the device count so the batch splits evenly; padding is dropped
-    num_devices = len(batch_devices(problem, method))
-    padded = seeds + [seeds[-1]] * (-len(seeds) % num_devices)
-    fn, compile_s, sharding = _compiled(problem, method, len(padded), diagnostics)
+    fn, compile_s, sharding, batch = _compiled(problem, method, len(seeds), diagnostics)
+    padded = seeds + [seeds[-1]] * (batch - len(seeds))
     keys = _keys(padded)
     if sharding is not None:
         keys = jax.device_put(keys, sharding)

@@ -64,6 +64,69 @@ def circle_distance(circles: jnp.ndarray, vector: bool = False):
     return g
 
 
+@dataclass(frozen=True)
+class SDFGrid:
+    """A signed-distance map sampled on a regular grid, queried by bilinear interpolation.
+
+    ``lower_bound(x, y)`` returns interp(x, y) - h/√2, which never exceeds the
+    true signed distance: for a 1-Lipschitz SDF f and bilinear weights w_i on
+    the cell corners c_i, |f(p) - Σ w_i f(c_i)| <= Σ w_i ‖p - c_i‖
+    <= (Σ w_i ‖p - c_i‖²)^½ = h (a(1-a) + b(1-b))^½ <= h/√2. So a state that is
+    feasible on the grid is feasible for the true geometry, and the reported
+    margin is a certified lower bound, at most √2·h below the truth inside the grid.
+    Outside the grid, every obstacle is at least ``clearance`` away (the grid
+    covers the obstacles' bounding box grown by it), so the bound there is
+    ``clearance`` plus the distance to the grid.
+
+    Build it with :meth:`from_circles`. ``values`` has shape (ny, nx).
+    """
+
+    values: np.ndarray
+    x_min: float
+    y_min: float
+    resolution: float
+    clearance: float
+
+    @classmethod
+    def from_circles(cls, circles: np.ndarray, resolution: float, clearance: float = 1.0) -> SDFGrid:
+        if not resolution > 0:
+            raise ValueError(f"sdf_resolution must be positive, got {resolution}")
+        lo = (circles[:, :2] - circles[:, 2:3]).min(axis=0) - clearance
+        hi = (circles[:, :2] + circles[:, 2:3]).max(axis=0) + clearance
+        n = np.ceil((hi - lo) / resolution).astype(int) + 1
+        if n.prod() > 2e7:
+            raise ValueError(f"sdf_resolution {resolution} gives a {n[0]}x{n[1]} grid; use a coarser one")
+        xs = lo[0] + resolution * np.arange(n[0])
+        ys = lo[1] + resolution * np.arange(n[1])
+        gx, gy = np.meshgrid(xs, ys)  # (ny, nx)
+        d = np.full(gx.shape, np.inf)
+        for cx, cy, r in circles:  # float64, exact at the nodes
+            d = np.minimum(d, np.hypot(gx - cx, gy - cy) - r)
+        return cls(d, float(lo[0]), float(lo[1]), float(resolution), float(clearance))
+
+    def lower_bound(self, x: jnp.ndarray, y: jnp.ndarray) -> jnp.ndarray:
+        """Certified lower bound of the signed distance at points (x, y) of any shape."""
+        ny, nx = self.values.shape
+        h = self.resolution
+        table = jnp.asarray(self.values.reshape(-1), x.dtype)
+        fx = (x - self.x_min) / h
+        fy = (y - self.y_min) / h
+        inside = (fx >= 0) & (fx <= nx - 1) & (fy >= 0) & (fy <= ny - 1)
+        i = jnp.clip(jnp.floor(fx), 0, nx - 2).astype(jnp.int32)
+        j = jnp.clip(jnp.floor(fy), 0, ny - 2).astype(jnp.int32)
+        a = jnp.clip(fx - i, 0.0, 1.0)
+        b = jnp.clip(fy - j, 0.0, 1.0)
+        k = j * nx + i
+        v00, v01 = table[k], table[k + 1]
+        v10, v11 = table[k + nx], table[k + nx + 1]
+        interp = (1 - b) * ((1 - a) * v00 + a * v01) + b * ((1 - a) * v10 + a * v11)
+        inner = interp - h / np.sqrt(2.0)
+        ox = jnp.maximum(jnp.maximum(-fx, fx - (nx - 1)), 0.0) * h
+        oy = jnp.maximum(jnp.maximum(-fy, fy - (ny - 1)), 0.0) * h
+        outer = self.clearance + jnp.sqrt(ox * ox + oy * oy)
+        return jnp.where(inside, inner, outer)
+
+
 @dataclass(frozen=True, eq=False)
 class CircleFieldProblem(TrajectoryProblem):
     """The 2D task with a closed-form batch evaluator.
@@ -94,6 +157,9 @@ class CircleFieldProblem(TrajectoryProblem):
         dist = jnp.sqrt((px - tx) ** 2 + (py - ty) ** 2)
         unorm = jnp.where(moving, norm, 0.0)
         cost = jnp.sum(dist[:, 1:-1], axis=-1) + 0.1 * jnp.sum(unorm[:, :-1], axis=-1) + 20.0 * dist[:, -1]
+        grid = info.get("sdf_grid")
+        if grid is not None:
+            return Evaluation(cost, jnp.min(grid.lower_bound(px, py), axis=-1, keepdims=True))
         d2 = (px[..., None] - circles[:, 0]) ** 2 + (py[..., None] - circles[:, 1]) ** 2  # (N, H+1, M)
         per_circle = jnp.sqrt(jnp.min(d2, axis=1)) - circles[:, 2]  # (N, M)
         if info["vector_constraint"]:
@@ -110,11 +176,19 @@ def problem(
     step_size: float = 0.3,
     action_scale: float = 5.0,
     vector_constraint: bool = False,
+    sdf_resolution: float | None = None,
 ) -> TrajectoryProblem:
     """The 2D task. ``circles`` (rows of cx, cy, r) replaces the default grid of ``radius``.
 
     ``vector_constraint=True`` makes g(x) the (M,) per-circle signed distances instead
     of their minimum (same feasible set; lets ``aggregation="sum"`` see every circle).
+
+    ``sdf_resolution=h`` replaces the exact circle distances in the solver's
+    batch evaluator by a precomputed signed-distance grid with spacing h and
+    bilinear lookup (:class:`SDFGrid`), whose cost does not grow with the
+    number of obstacles. The grid value is a certified lower bound (within
+    √2·h) of the true distance, so "feasible" still means feasible for the
+    true circles; ``outputs``, rollouts and projections keep the exact geometry.
     """
     if circles is None:
         if not radius > 0:
@@ -127,6 +201,9 @@ def problem(
         raise TypeError(f"vector_constraint must be True or False, got {vector_constraint!r}")
     if np.any(circles[:, 2] <= 0):
         raise ValueError("every circle radius must be positive")
+    if sdf_resolution is not None and vector_constraint:
+        raise ValueError("sdf_resolution needs the scalar constraint; drop vector_constraint=True")
+    grid = None if sdf_resolution is None else SDFGrid.from_circles(circles, float(sdf_resolution))
     start = np.asarray(start, dtype=np.float64)
     target_arr = np.asarray(target, dtype=np.float64)
     for nm, v in (("start", start), ("target", target_arr)):
@@ -165,6 +242,7 @@ def problem(
             "radius": radius,
             "step_size": float(step_size),
             "vector_constraint": bool(vector_constraint),
+            "sdf_grid": grid,
         },
     )
 
