@@ -1,0 +1,141 @@
+"""AdaptiveBarrier: schedule mechanics, traceability, validation, and end-to-end solves."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import ebmbd
+from ebmbd.barriers import CALIBRATION_OFFSET, AdaptiveBarrier, AdaptiveState
+
+S = 20
+
+
+def _cons(values):
+    return jnp.asarray(values, jnp.float32)[:, None]
+
+
+def test_first_step_is_calibration_then_c_max_from_quantile():
+    b = AdaptiveBarrier(initial_alive=0.9)
+    st = b.init_state(S)
+    off, mu = b.params(st, 0, S)
+    assert float(off) == CALIBRATION_OFFSET and float(mu) == b.mu
+    g = -jnp.linspace(0.0, 1.0, 101)  # margins 0 .. -1
+    st = b.update(st, 0, S, g[:, None], jnp.float32(1.0))
+    # 90 % of these samples are alive at c_max = 0.9 (quantile of -g)
+    assert float(st.c_max) == pytest.approx(0.9, abs=0.011)
+    assert np.mean(np.asarray(g) + float(st.c_max) > -1e-6) >= 0.9
+    # the next offset never exceeds the closing envelope
+    assert float(st.offset) <= float(b.envelope(st.c_max, 1, S)) + 1e-6
+
+
+def test_offset_is_exactly_zero_after_close_and_envelope_bounds_it():
+    b = AdaptiveBarrier(close_at=0.5)
+    st = AdaptiveState(jnp.float32(0.3), jnp.float32(1.0), jnp.float32(0.5))
+    for k in range(S):
+        off, _ = b.params(st, k, S)
+        if k / (S - 1) >= 0.5:
+            assert float(off) == 0.0
+    assert float(b.envelope(jnp.float32(0.5), S - 1, S)) == 0.0
+    assert float(b.envelope(jnp.float32(0.5), 0, S)) == pytest.approx(0.5)
+
+
+def test_tightens_when_alive_and_backs_off_when_dead():
+    b = AdaptiveBarrier(target_alive=0.5, min_alive=0.1, close_at=1.0, envelope_power=1.0)
+    c_max = jnp.float32(1.0)
+    st = AdaptiveState(jnp.float32(0.5), jnp.float32(1.0), c_max)
+    healthy = _cons(np.linspace(0.0, 1.0, 100))  # every sample truly feasible
+    nxt = b.update(st, 5, S, healthy, jnp.float32(1.0))
+    assert float(nxt.offset) < 0.5  # tightened
+    dead = _cons(np.linspace(-0.9, -0.6, 100))  # nobody alive at c = 0.5
+    nxt = b.update(st, 5, S, dead, jnp.float32(0.0))
+    assert float(nxt.offset) > 0.5  # backed off so that >= min_alive would be alive
+    assert np.mean(np.asarray(dead)[:, 0] + float(nxt.offset) >= 0) >= 0.1
+    assert float(nxt.hardness) > 1.0  # and mu grew
+
+
+def test_mu_stays_in_range():
+    b = AdaptiveBarrier(mu=2.0, mu_gain=1.0, mu_range=10.0)
+    st = b.init_state(S)
+    dead = _cons(np.full(50, -5.0))
+    for k in range(S):
+        st = b.update(st, k, S, dead, jnp.float32(0.0))
+    assert float(st.hardness) == pytest.approx(20.0, rel=1e-4)
+    alive = _cons(np.full(50, 5.0))
+    for k in range(S):
+        st = b.update(st, k + 1, S, alive, jnp.float32(1.0))
+    assert float(st.hardness) == pytest.approx(2.0, rel=1e-4)
+
+
+def test_update_is_jittable_and_handles_nan_and_no_constraints():
+    b = AdaptiveBarrier()
+    st = b.init_state(S)
+    g = jnp.asarray([[0.1], [jnp.nan], [-0.2], [0.3]], jnp.float32)
+    upd = jax.jit(lambda s, k, c, a: b.update(s, k, S, c, a))
+    st2 = upd(st, jnp.int32(0), g, jnp.float32(0.75))
+    assert all(np.isfinite(np.asarray(x)) for x in st2)
+    st3 = upd(st2, jnp.int32(3), jnp.zeros((4, 0), jnp.float32), jnp.float32(1.0))
+    assert float(st3.offset) == 0.0  # unconstrained: nothing to relax
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"target_alive": 0.0},
+        {"initial_alive": 1.0},
+        {"close_at": 0.0},
+        {"max_rate": 0.0},
+        {"mu": -1.0},
+        {"mu_gain": -0.1},
+        {"mu_range": 0.5},
+        {"envelope_power": 0.0},
+        {"min_alive": 1.0},
+        {"aggregation": "max"},
+    ],
+)
+def test_bad_parameters_raise(kwargs):
+    with pytest.raises(ValueError):
+        AdaptiveBarrier(**kwargs)
+
+
+def _annulus_problem():
+    # min ||x - (2, 0)||^2 subject to ||x|| <= 1.5 and x_1 >= 0.2: optimum (1.5·cos, 1.5·sin) near (1.49, 0.2)
+    return ebmbd.Problem(
+        cost=lambda x: jnp.sum((x - jnp.array([2.0, 0.0])) ** 2),
+        constraint=lambda x: jnp.stack([1.5 - jnp.linalg.norm(x), x[1] - 0.2]),
+        dim=2,
+    )
+
+
+@pytest.mark.parametrize("aggregation", ["min", "sum"])
+def test_solves_a_vector_constrained_problem(aggregation):
+    m = ebmbd.EBMBD(
+        num_samples=128, num_steps=40, temperature=0.01, barrier=AdaptiveBarrier(aggregation=aggregation)
+    )
+    res = ebmbd.solve_batch(_annulus_problem(), m, seeds=range(8))
+    assert np.all(res.feasible)
+    assert np.all(np.linalg.norm(res.x, axis=1) <= 1.5 + 1e-6) and np.all(res.x[:, 1] >= 0.2 - 1e-6)
+    assert np.all(np.linalg.norm(res.x - np.array([1.48, 0.2]), axis=1) < 0.3)
+    off = res.history.offset
+    k_close = int(np.ceil(0.85 * 39))
+    assert np.all(off[:, k_close:] == 0.0)
+
+
+def test_2d_task_small_budget_runs_and_reports_consistently():
+    from ebmbd.envs import obstacles2d
+
+    p = obstacles2d.problem(horizon=30, target=(2.0, 1.0))
+    m = ebmbd.EBMBD(num_samples=64, num_steps=30, temperature=0.01, barrier=AdaptiveBarrier())
+    res = ebmbd.solve_batch(p, m, seeds=range(4))
+    ev = p.evaluate(jnp.asarray(res.decision))
+    np.testing.assert_allclose(res.cost, ev.cost, rtol=1e-5)
+    assert np.array_equal(res.feasible, np.asarray(ev.constraints.min(axis=1) >= 0))
+
+
+@pytest.mark.slow
+def test_2d_task_radius_08_all_feasible_over_20_seeds():
+    from ebmbd.envs import obstacles2d
+
+    m = ebmbd.EBMBD(num_samples=350, num_steps=100, temperature=0.01, barrier=AdaptiveBarrier())
+    res = ebmbd.solve_batch(obstacles2d.problem(radius=0.8), m, seeds=range(20))
+    assert np.all(res.feasible)
