@@ -1,0 +1,206 @@
+"""Benchmark harness: ``python benchmarks/run.py [--out benchmarks/results.json] [--skip-uvms]``.
+
+Prints a table and writes JSON with:
+
+* 2D Table I (50 seeds, 350 samples, 100 steps, H = 70): compile time and time
+  per trajectory after compilation, for the exact circle geometry and the
+  certified SDF grid, and their ratio;
+* a profile of one reverse step at the same batch size: sampling (RNG),
+  rollout, constraint distance, softmax and weighting, and the remainder
+  (loop and Python overhead), each timed as its own jitted function;
+* FLOPs per trajectory from XLA's cost analysis against this machine's peak,
+  and both cores' utilisation (process CPU time / (wall time x cores));
+* UVMS (if the task is installed): time per solve at the Table II budget on
+  the native backend, raw ``mujoco.rollout`` steps/s on the same model and
+  their ratio, from ``benchmarks/uvms_rollout.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import sys
+import time
+from functools import partial
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import ebmbd
+from ebmbd.barriers import barrier_cost
+from ebmbd.envs import obstacles2d
+from ebmbd.methods.mbd import masked_softmax
+from ebmbd.solver import _keys, run
+
+SEEDS = 50
+
+
+def _best(fn, *args, repeats: int = 3) -> float:
+    jax.block_until_ready(fn(*args))
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def cpu_peak_gflops() -> tuple[float, str]:
+    """Peak float32 GFLOP/s: cores x clock x 32 (two 8-wide FMA units per core, AVX2)."""
+    info = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
+    mhz = max((float(ln.split(":")[1]) for ln in info.splitlines() if ln.startswith("cpu MHz")), default=0.0)
+    cores = os.cpu_count() or 1
+    flags = info
+    width = 64 if " avx512f" in flags else 32
+    return cores * mhz / 1e3 * width, f"{cores} cores x {mhz / 1e3:.2f} GHz x {width} flop/cycle"
+
+
+def bench_2d(out: dict) -> None:
+    method = obstacles2d.methods()["eb-mbd"]
+    rows = {}
+    for label, problem in (
+        ("exact circles", obstacles2d.problem()),
+        ("SDF grid h=0.02", obstacles2d.problem(sdf_resolution=0.02)),
+    ):
+        res = ebmbd.solve_batch(problem, method, seeds=range(SEEDS))
+        compile_s = res.compile_s
+        r0 = resource.getrusage(resource.RUSAGE_SELF)
+        t0 = time.perf_counter()
+        res = ebmbd.solve_batch(problem, method, seeds=range(SEEDS))
+        wall = time.perf_counter() - t0
+        r1 = resource.getrusage(resource.RUSAGE_SELF)
+        cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+        fd = obstacles2d.final_distance(res.states)
+        rows[label] = {
+            "s_per_traj": float(res.runtime_s[0]),
+            "compile_s": compile_s,
+            "utilisation": cpu / (wall * (os.cpu_count() or 1)),
+            "mean_cost": float(np.mean(res.cost)),
+            "mean_final_distance": float(np.mean(fd)),
+            "feasible_pct": 100 * float(np.mean(res.feasible)),
+        }
+    exact = rows["exact circles"]["s_per_traj"]
+    for r in rows.values():
+        r["ratio_to_exact"] = r["s_per_traj"] / exact
+    out["table1"] = rows
+
+
+def profile_step(out: dict) -> None:
+    """One reverse step of the 50-seed batch, split into its parts (single device)."""
+    problem = obstacles2d.problem()
+    method = obstacles2d.methods()["eb-mbd"]
+    n = SEEDS * method.num_samples
+    key = jax.random.PRNGKey(0)
+    y = jax.random.normal(key, (n, 70, 2))
+    ev = jax.jit(problem.evaluate)(y)
+    info = problem.info
+
+    def rng(k):
+        return jax.random.normal(k, (n, 70, 2))
+
+    def rollout(y):
+        u = problem.actions(y)
+        sq = jnp.sum(u * u, -1)
+        norm = jnp.sqrt(jnp.where(sq > 0, sq, 1.0))
+        gain = jnp.where(sq > 0, info["step_size"] * jax.nn.sigmoid(0.1 * norm) / norm, 0.0)
+        return jnp.cumsum(gain[..., None] * u, axis=1)
+
+    circles = jnp.asarray(info["circles"], jnp.float32)
+
+    def distance(p):
+        d2 = (p[..., 0, None] - circles[:, 0]) ** 2 + (p[..., 1, None] - circles[:, 1]) ** 2
+        return jnp.sqrt(jnp.min(d2, axis=1)) - circles[:, 2]
+
+    def weighting(y, cost, cons):
+        b = barrier_cost(cons, 0.1, 1.0).reshape(SEEDS, -1)
+        j = cost.reshape(SEEDS, -1) + b
+        w = jax.vmap(masked_softmax)(-jnp.where(jnp.isfinite(j), j, 0) / 0.01, jnp.isfinite(j))
+        return jnp.einsum("sn,snhm->shm", w, y.reshape(SEEDS, -1, 70, 2))
+
+    paths = jax.jit(rollout)(y)
+    parts = {
+        "sampling (RNG)": _best(jax.jit(rng), key),
+        "rollout": _best(jax.jit(rollout), y),
+        "constraint distance": _best(jax.jit(distance), paths),
+        "softmax and weighting": _best(jax.jit(weighting), y, ev.cost, ev.constraints),
+    }
+    full = jax.jit(jax.vmap(partial(run, problem, method)))
+    keys = _keys(range(SEEDS))
+    compiled = full.lower(keys).compile()
+    per_step = _best(compiled, keys, repeats=2) / method.num_steps
+    parts["loop, cost terms and overhead (remainder)"] = max(per_step - sum(parts.values()), 0.0)
+    out["profile_one_step_single_device_s"] = {"total": per_step, **parts}
+    cost = compiled.cost_analysis()
+    cost = cost[0] if isinstance(cost, list | tuple) else cost
+    flops = float(cost.get("flops", float("nan"))) / SEEDS
+    peak, how = cpu_peak_gflops()
+    t = out["table1"]["exact circles"]["s_per_traj"]
+    out["flops"] = {
+        "per_trajectory_gflop": flops / 1e9,
+        "achieved_gflops": flops / 1e9 / t,
+        "machine_peak_gflops": peak,
+        "peak_basis": how,
+        "fraction_of_peak": flops / 1e9 / t / peak if peak else float("nan"),
+    }
+
+
+def bench_uvms(out: dict) -> None:
+    sys.path.insert(0, str(Path(__file__).parent))
+    try:
+        import uvms_rollout
+    except ImportError as e:
+        out["uvms"] = {"skipped": f"UVMS benchmark unavailable: {e}"}
+        return
+    out["uvms"] = uvms_rollout.measure()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description="ebmbd benchmark harness")
+    ap.add_argument("--out", default="benchmarks/results.json")
+    ap.add_argument("--skip-uvms", action="store_true")
+    args = ap.parse_args()
+    out: dict = {
+        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+        "jax": jax.__version__,
+        "devices": [str(d) for d in jax.devices()],
+    }
+    bench_2d(out)
+    profile_step(out)
+    if not args.skip_uvms:
+        bench_uvms(out)
+    print(f"machine: {out['machine']}; JAX {out['jax']}; devices {len(out['devices'])}")
+    print("\n2D Table I, 50 seeds, EB-MBD (authors' code: 0.744 s/trajectory on this machine size)")
+    print("| evaluator | s/trajectory | ratio to exact | compile s | CPU utilisation | cost | feasible % |")
+    print("|---|---|---|---|---|---|---|")
+    for k, r in out["table1"].items():
+        print(
+            f"| {k} | {r['s_per_traj']:.4f} | {r['ratio_to_exact']:.2f} | {r['compile_s']:.1f} | "
+            f"{100 * r['utilisation']:.0f} % | {r['mean_cost']:.2f} | {r['feasible_pct']:.0f} |"
+        )
+    prof = out["profile_one_step_single_device_s"]
+    print(
+        f"\nprofile of one reverse step, single device, {SEEDS * 350} samples: {1e3 * prof['total']:.1f} ms"
+    )
+    for k, v in prof.items():
+        if k != "total":
+            print(f"  {k:45s} {1e3 * v:7.2f} ms  ({100 * v / prof['total']:.0f} %)")
+    f = out["flops"]
+    print(
+        f"\nFLOPs: {f['per_trajectory_gflop']:.3f} GFLOP/trajectory, achieved {f['achieved_gflops']:.1f} "
+        f"GFLOP/s of a {f['machine_peak_gflops']:.0f} GFLOP/s peak ({f['peak_basis']}): "
+        f"{100 * f['fraction_of_peak']:.1f} %"
+    )
+    if "uvms" in out:
+        print("\nUVMS:", json.dumps(out["uvms"], indent=1))
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(out, indent=1))
+    print(f"\nwrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
