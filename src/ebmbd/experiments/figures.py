@@ -241,7 +241,9 @@ def mountain_data(progress=(0.0, 0.5, 0.8, 0.95, 1.0), grid=601) -> dict:
         logits = np.where(np.isfinite(j_hat), -j_hat / cfg["temperature"], -np.inf)
         dens = np.exp(logits - np.max(logits))
         dens /= np.trapezoid(dens, x)
-        curves.append({"progress": p, "k": k, "offset": c, "relaxed": g + c, "j_hat": j_hat, "density": dens})
+        curves.append(
+            {"progress": k / (S - 1), "k": k, "offset": c, "relaxed": g + c, "j_hat": j_hat, "density": dens}
+        )
     return {"settings": dict(cfg), "x": x, "g": g, "J": j, "curves": curves}
 
 
@@ -405,9 +407,13 @@ def _plot_kappa(out: Path, recs: dict, table: dict, S: int, n_seeds: int) -> Non
     mc = [table[n]["final_cost_mean"] for n in names]
     ci = [table[n]["final_cost_ci95"] for n in names]
     feas = [table[n]["feasible_pct"] for n in names]
-    axes[2].errorbar(ks, mc, yerr=np.nan_to_num(ci), fmt="o-", color="tab:blue", capsize=3)
-    for k, c, f in zip(ks, mc, feas, strict=True):
-        axes[2].annotate(f"{f:.0f}% feas.", (k, c), textcoords="offset points", xytext=(4, 6), fontsize=7)
+    axes[2].errorbar(
+        ks, mc, yerr=np.nan_to_num(ci), fmt="o-", color="tab:blue", capsize=3, label="EB-MBD ± 95% CI"
+    )
+    twin = axes[2].twinx()
+    twin.plot(ks, feas, "s:", color="tab:green", ms=4)
+    twin.set_ylabel("feasible outputs (%)", color="tab:green")
+    twin.set_ylim(-3, 103)
     if "mbd" in table:
         axes[2].axhline(table["mbd"]["final_cost_mean"], color="k", ls="--", lw=1, label="MBD")
         axes[2].legend(fontsize=7)
@@ -496,6 +502,7 @@ def bound_figure(out: Path, args) -> dict:
             from scipy.stats import binom
 
             pv = binom.cdf(np.rint(alive[:, 1:] * n), n, th[None, 1:])
+            pl = binom.cdf(np.rint(alive * n), n, lemma)
             return {
                 "kappa": float(method.barrier.kappa),
                 "alive_mean": alive.mean(0),
@@ -511,7 +518,10 @@ def bound_figure(out: Path, args) -> dict:
                 "sigma": s.sigma,
                 "frac_steps_below_theorem1": float(np.mean(pv < 1e-3)),
                 "frac_steps_layer_below_mu_over_LJ": float(np.mean(layer[:, 1:] < t["mu"] / consts["L_J"])),
-                "lemma1_rejected": float(np.mean(binom.cdf(np.rint(alive * n), n, lemma) < 1e-3)),
+                "frac_steps_below_lemma1": float(np.mean(pl < 1e-3)),
+                # Bonferroni over every (seed, step): family-wise level 1e-3
+                "theorem1_rejected_bonferroni": int(np.sum(pv < 1e-3 / pv.size)),
+                "lemma1_rejected_bonferroni": int(np.sum(pl < 1e-3 / pl.size)),
                 "feasible_pct": 100.0 * float(np.mean(res.feasible)),
                 "cost_mean": float(np.mean(res.cost)),
             }
@@ -562,7 +572,9 @@ def bound_figure(out: Path, args) -> dict:
             for key in (
                 "frac_steps_below_theorem1",
                 "frac_steps_layer_below_mu_over_LJ",
-                "lemma1_rejected",
+                "frac_steps_below_lemma1",
+                "theorem1_rejected_bonferroni",
+                "lemma1_rejected_bonferroni",
                 "feasible_pct",
                 "cost_mean",
             )
@@ -607,12 +619,17 @@ def _plot_bound(out: Path, results: dict, consts: dict, n_seeds: int) -> None:
         if j == 0:
             ax.legend(fontsize=7, loc="lower left")
         ax = axes[1, j]
-        ax.semilogy(steps, _arr(r["layer_mean"]), color="tab:blue", label="g(x_s) + c_{s+1}, mean over seeds")
+        ax.semilogy(
+            steps,
+            _arr(r["layer_mean"]),
+            color="tab:blue",
+            label="g(x_s) + c_{s+1} at the iterate, mean over seeds",
+        )
         ax.semilogy(steps, _arr(r["layer_min"]), color="tab:blue", ls=":", label="min over seeds")
         ax.axhline(t["mu"] / consts["L_J"], color="tab:red", label="μ/L_J (Theorem 1's boundary layer)")
         ax.set_xlabel("reverse diffusion step k")
         ax.set_ylabel("distance to relaxed boundary")
-        ax.set_title("Assumption 3 check: g(x*) + c_{s+1} ≥ μ/L_J", fontsize=9)
+        ax.set_title("Assumption 3 check: the proof needs g(x_s) + c_{s+1} ≥ μ/L_J", fontsize=9)
         ax.grid(alpha=0.25, which="both")
         if j == 0:
             ax.legend(fontsize=7)
