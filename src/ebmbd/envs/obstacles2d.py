@@ -133,7 +133,7 @@ class CircleFieldProblem(TrajectoryProblem):
 
     ``evaluate`` computes exactly what ``TrajectoryProblem.evaluate`` computes
     from the same callables (a test checks they agree), but laid out for XLA:
-    the additive dynamics are a cumulative sum instead of a sequential scan,
+    the additive dynamics are a prefix sum (one matmul) instead of a sequential scan,
     x and y are separate (N, H) arrays, and the square root of each circle's
     distance is taken after the minimum over time (√ is monotone, so
     min_t √d²_t = √(min_t d²_t) holds exactly), which turns (N, H+1, M)
@@ -151,17 +151,28 @@ class CircleFieldProblem(TrajectoryProblem):
         norm = jnp.sqrt(jnp.where(moving, sq, 1.0))
         gain = jnp.where(moving, step * jax.nn.sigmoid(0.1 * norm) / norm, 0.0)
         x0 = self.x0.astype(decisions.dtype)
-        zeros = jnp.zeros(ux.shape[:-1] + (1,), decisions.dtype)
-        px = x0[0] + jnp.concatenate([zeros, jnp.cumsum(gain * ux, axis=-1)], axis=-1)  # (N, H+1)
-        py = x0[1] + jnp.concatenate([zeros, jnp.cumsum(gain * uy, axis=-1)], axis=-1)
+        horizon = ux.shape[-1]
+        # prefix sums as one matmul with an upper-triangular ones matrix: on the CPU this is
+        # several times faster than cumsum; HIGHEST keeps full float32 accuracy on GPUs.
+        tri = jnp.triu(jnp.ones((horizon, horizon), decisions.dtype))
+        pos = jnp.matmul(jnp.stack([gain * ux, gain * uy]), tri, precision=jax.lax.Precision.HIGHEST)
+        first = jnp.ones(ux.shape[:-1] + (1,), decisions.dtype)
+        px = jnp.concatenate([x0[0] * first, x0[0] + pos[0]], axis=-1)  # (N, H+1)
+        py = jnp.concatenate([x0[1] * first, x0[1] + pos[1]], axis=-1)
         dist = jnp.sqrt((px - tx) ** 2 + (py - ty) ** 2)
         unorm = jnp.where(moving, norm, 0.0)
         cost = jnp.sum(dist[:, 1:-1], axis=-1) + 0.1 * jnp.sum(unorm[:, :-1], axis=-1) + 20.0 * dist[:, -1]
         grid = info.get("sdf_grid")
         if grid is not None:
             return Evaluation(cost, jnp.min(grid.lower_bound(px, py), axis=-1, keepdims=True))
-        d2 = (px[..., None] - circles[:, 0]) ** 2 + (py[..., None] - circles[:, 1]) ** 2  # (N, H+1, M)
-        per_circle = jnp.sqrt(jnp.min(d2, axis=1)) - circles[:, 2]  # (N, M)
+        if circles.shape[0] <= 64:  # one fused reduction per circle beats an (N, H+1, M) temporary
+            d2 = jnp.stack(
+                [jnp.min((px - cx) ** 2 + (py - cy) ** 2, axis=-1) for cx, cy in info["circles"][:, :2]],
+                axis=-1,
+            )
+        else:
+            d2 = jnp.min((px[..., None] - circles[:, 0]) ** 2 + (py[..., None] - circles[:, 1]) ** 2, axis=1)
+        per_circle = jnp.sqrt(d2) - circles[:, 2]  # (N, M)
         if info["vector_constraint"]:
             return Evaluation(cost, per_circle)
         return Evaluation(cost, jnp.min(per_circle, axis=-1, keepdims=True))
