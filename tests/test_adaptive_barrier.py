@@ -101,7 +101,8 @@ def test_bad_parameters_raise(kwargs):
 def _annulus_problem():
     # min ||x - (2, 0)||^2 subject to ||x|| <= 1.5 and x_1 >= 0.2: optimum (1.5·cos, 1.5·sin) near (1.49, 0.2)
     return ebmbd.Problem(
-        cost=lambda x: jnp.sum((x - jnp.array([2.0, 0.0])) ** 2),
+        # scaled like the paper's tasks (J >> mu): the boundary layer mu / L_J is then small
+        cost=lambda x: 100.0 * jnp.sum((x - jnp.array([2.0, 0.0])) ** 2),
         constraint=lambda x: jnp.stack([1.5 - jnp.linalg.norm(x), x[1] - 0.2]),
         dim=2,
     )
@@ -115,7 +116,7 @@ def test_solves_a_vector_constrained_problem(aggregation):
     res = ebmbd.solve_batch(_annulus_problem(), m, seeds=range(8))
     assert np.all(res.feasible)
     assert np.all(np.linalg.norm(res.x, axis=1) <= 1.5 + 1e-6) and np.all(res.x[:, 1] >= 0.2 - 1e-6)
-    assert np.all(np.linalg.norm(res.x - np.array([1.48, 0.2]), axis=1) < 0.3)
+    assert np.all(np.linalg.norm(res.x - np.array([1.486, 0.2]), axis=1) < 0.1)
     off = res.history.offset
     k_close = int(np.ceil(0.85 * 39))
     assert np.all(off[:, k_close:] == 0.0)

@@ -161,61 +161,62 @@ def _finite_quantile(g: jnp.ndarray, q: float) -> jnp.ndarray:
 class AdaptiveBarrier(Barrier):
     """An emerging barrier whose schedule (c_s, μ_s) is driven by measured liveliness.
 
-    Same barrier b(x, s) = -μ_s log(g(x) + c_s) as :class:`EmergingBarrier`, used by the
-    same solver; only the schedule differs. It needs no problem-specific constant:
-    every offset is measured in units of the problem's own constraint values g.
+    Same barrier b(x, s) = -μ_s log(g(x) + c_s) as :class:`EmergingBarrier`, in the
+    same solver; only the schedule differs. Offsets need no problem constant: they
+    are measured in units of the problem's own constraint values g. Reverse step
+    k = 0..S-1, progress p = k / (S - 1), g_i the margins of step k's N samples,
+    Q_q the q-quantile over them, a_k the measured alive fraction.
 
-    Schedule, for reverse step k = 0..S-1 with progress p = k / (S - 1):
+    1. **Calibration (k = 0).** Nothing is measured yet, so c = ``CALIBRATION_OFFSET``
+       (every finite sample alive: a plain MBD step). Then
+       c_max = max(0, -Q_{1-ρ₀}(g)), the smallest offset at which a fraction
+       ρ₀ = ``initial_alive`` of the samples is alive. This replaces the tuned c_max.
+    2. **Offset.** c_req = max(0, -Q_{1-ρ}(g)) is the offset that keeps a fraction
+       ρ = ``target_alive`` alive, c_floor the same for ρ_min = ``min_alive``. Then
 
-    1. **Calibration (k = 0).** Nothing is measured yet, so c_0 is
-       ``CALIBRATION_OFFSET`` (every finite sample alive, a plain MBD step). From the
-       first step's samples, c_max = max(0, -Q_{1-ρ₀}(g)): the smallest offset at
-       which a fraction ``initial_alive`` = ρ₀ of them is alive. This replaces the
-       hand-tuned c_max.
-    2. **Liveliness tracking.** After step k, with g_i the sample margins just
-       measured, the offset that would keep a fraction ρ = ``target_alive`` alive is
-       c_req = max(0, -Q_{1-ρ}(g)). The next offset is
+           c_{k+1} = max(c_floor, min(e_{k+1}, max(c_req, c_k - Δ_max))),
 
-           c_{k+1} = min(e_{k+1}, max(c_req, c_k - Δ_max)),   Δ_max = ``max_rate`` · σ_g,
-
-       so c shrinks as fast as the samples allow (tightens faster while many are
-       alive), backs off up to c_req when too few are alive, and never exceeds the
-       closing envelope e_k = c_max · max(0, 1 - p / p_close) (``close_at`` = p_close).
-       For p >= p_close, c_s = 0 exactly: the last steps run on the true constraint.
-    3. **Hardness.** log μ_{k+1} = log μ_k + ``mu_gain`` · (ρ - a_k), clipped to
-       [μ₀ / ``mu_range``, μ₀ · ``mu_range``], with a_k the measured alive fraction.
-       With c tracked, a_k ≈ ρ and μ barely moves; when the envelope forces c down
-       faster than the samples follow (and in the final c = 0 phase) a_k < ρ and μ
-       grows, which widens the boundary layer and pushes the iterate off the boundary.
+       with Δ_max = ``max_rate`` · σ_g (σ_g the std of g over the samples) and the
+       closing envelope e_k = c_max · max(0, 1 - p_k / p_close)^2 (p_close =
+       ``close_at``). So c tightens down to c_req while more than ρ are alive (at
+       most Δ_max per step), is pushed on by the envelope when the samples lag,
+       and backs off (rises) when fewer than ρ_min would survive. For p >= p_close
+       ``params`` returns c_s = 0 exactly: the last steps run on the true constraint.
+    3. **Hardness.** log μ_{k+1} = log μ_k ± ``mu_gain``: up when the samples lag
+       (c_req > c_{k+1}, i.e. fewer than ρ would survive the next offset, or
+       a_k < ρ/2), down otherwise; μ ∈ [μ₀, μ₀ · ``mu_range``], μ₀ = ``mu``.
 
     Derivation from Theorem 1. In the local regime the iterate sits in the boundary
-    layer g(x*) >= μ/L_J - c_{s+1}, and a sample is alive with probability at least
-    Φ((μ_{s+1}/L_J - d_s + c_s - c_{s+1}) / σ_s), d_s the drift term. Keeping it >= ρ
-    needs the emergence rate c_{s+1} - c_s <= μ_{s+1}/L_J - d_s - σ_s Φ⁻¹(ρ). L_J, d_s
-    and the linearisation are unknown for a black-box problem, but the left side of
-    the bound is exactly the alive probability at the next offset, which the samples
-    measure: c_req is the empirical version of the largest emergence step that keeps
-    P(alive) >= ρ. Δ_max = ``max_rate`` · σ_g (σ_g the spread of g over the samples,
-    σ_s‖∇g‖ under Assumption 1) caps a single step at a fraction of the sampling
-    spread, the Φ-argument scale of the bound. When the bound cannot be met (too few
-    alive) the theorem's other lever is μ: raising μ_{s+1} raises μ/L_J, which is
-    what step 3 does, instead of a hand-chosen larger μ for every run.
+    layer g(x*) >= μ_{s+1}/L_J - c_{s+1}, and a sample is alive with probability at
+    least Φ((μ_{s+1}/L_J - d_s + c_s - c_{s+1}) / σ_s), d_s the drift term. Keeping it
+    >= ρ bounds the emergence rate: c_{s+1} - c_s <= μ_{s+1}/L_J - d_s - σ_s Φ⁻¹(ρ).
+    L_J, d_s and the linearisation are unknown for a black-box problem, but the
+    samples measure the probability on the left directly, so c_req is the empirical
+    largest emergence step that keeps P(alive) >= ρ, and Δ_max caps a single step at
+    the σ_s‖∇g‖ ≈ σ_g scale of the Φ argument. Where the bound cannot be met (the
+    samples lag the envelope) the theorem's other lever is μ: raising μ_{s+1} raises
+    the boundary layer μ/L_J, which step 3 does instead of a hand-chosen larger μ.
+    The envelope follows the same bound: with the DDPM schedule σ_s shrinks about
+    linearly in the steps left, so an emergence rate proportional to σ_s gives an
+    offset quadratic in (1 - p/p_close), front-loaded like the paper's κ < 1 laws.
 
-    Deviations and limits: c_req uses the samples of step k to set c_{k+1} (one-step
-    lag); the barrier state is updated from the min-aggregated margin whatever the
-    ``aggregation`` (both aggregations have the same alive set). Only the envelope
-    guarantees c = 0 at the end; feasibility of the output still needs some sample
-    with g >= 0 in the solver's fallback window (``close_at`` <= 1 - fallback_window
-    keeps that window on the true constraint).
+    Deviations and limits: c_{k+1} uses the samples of step k (one-step lag); the
+    state is updated from the min-aggregated margin whatever ``aggregation`` is
+    (both aggregations have the same alive set). μ is in the units of J, like the
+    paper's μ (μ₀ = 1 assumes costs of the paper's scale, J >> 1). The output is
+    feasible only if some sample has g >= 0 in the solver's fallback window;
+    ``close_at`` <= 1 - fallback_window keeps that window on the true constraint.
 
     Attributes:
         target_alive: ρ, the alive fraction the offset tracks.
         initial_alive: ρ₀, the alive fraction that sets c_max after step 0.
-        close_at: p_close, progress at which c reaches 0 and stays there.
-        max_rate: largest tightening per step, in units of σ_g (std of g over samples).
-        mu: μ₀, the initial hardness.
-        mu_gain: gain of the log-μ controller.
-        mu_range: μ stays within [μ₀ / mu_range, μ₀ · mu_range].
+        close_at: p_close, progress from which c = 0.
+        max_rate: largest tightening per step, in units of σ_g.
+        mu: μ₀, the initial (and smallest) hardness.
+        mu_gain: step of the log-μ controller per reverse step.
+        mu_range: μ stays within [μ₀, μ₀ · mu_range].
+        envelope_power: exponent of the closing envelope (2: see the derivation).
+        min_alive: ρ_min of the back-off; 0 disables it.
         aggregation: ``"min"`` (paper) or ``"sum"`` (per-entry log barriers).
     """
 
@@ -224,8 +225,10 @@ class AdaptiveBarrier(Barrier):
     close_at: float = 0.85
     max_rate: float = 1.0
     mu: float = 1.0
-    mu_gain: float = 1.0
+    mu_gain: float = 0.05
     mu_range: float = 100.0
+    envelope_power: float = 2.0
+    min_alive: float = 0.1
     aggregation: Aggregation = "min"
 
     def __post_init__(self):
@@ -243,6 +246,10 @@ class AdaptiveBarrier(Barrier):
             raise ValueError(f"mu_gain must be >= 0, got {self.mu_gain}; 0 keeps mu fixed")
         if not self.mu_range >= 1:
             raise ValueError(f"mu_range must be >= 1, got {self.mu_range}")
+        if not self.envelope_power > 0:
+            raise ValueError(f"envelope_power must be > 0, got {self.envelope_power}")
+        if not 0 <= self.min_alive < 1:
+            raise ValueError(f"min_alive must be in [0, 1), got {self.min_alive}; 0 disables the back-off")
         _check_aggregation(self.aggregation)
 
     def init_state(self, num_steps: int) -> AdaptiveState:
@@ -254,8 +261,8 @@ class AdaptiveBarrier(Barrier):
         return jnp.where(closed, 0.0, state.offset).astype(jnp.float32), state.hardness
 
     def envelope(self, c_max, k, num_steps: int) -> jnp.ndarray:
-        """e_k = c_max · max(0, 1 - p_k / p_close): the largest offset allowed at step k."""
-        return c_max * jnp.clip(1.0 - progress(k, num_steps) / self.close_at, 0.0, 1.0)
+        """e_k = c_max · max(0, 1 - p_k / p_close)^power: the largest offset the envelope allows at step k."""
+        return c_max * jnp.clip(1.0 - progress(k, num_steps) / self.close_at, 0.0, 1.0) ** self.envelope_power
 
     def update(self, state: AdaptiveState, k, num_steps: int, constraints, alive_fraction) -> AdaptiveState:
         g = aggregate_margin(constraints)
@@ -273,10 +280,15 @@ class AdaptiveBarrier(Barrier):
         sigma_g = jnp.sqrt(jnp.sum(jnp.where(finite, (gf - mean) ** 2, 0.0)) / n)
         tightened = c_now - self.max_rate * sigma_g
         c_next = jnp.minimum(self.envelope(c_max, k + 1, num_steps), jnp.maximum(c_req, tightened))
+        c_floor = jnp.maximum(0.0, -_finite_quantile(g, 1.0 - self.min_alive))
+        c_floor = jnp.where(jnp.isfinite(c_floor), c_floor, 0.0)  # every sample NaN: no back-off
+        c_next = jnp.where(self.min_alive > 0, jnp.maximum(c_next, c_floor), c_next)
         c_next = jnp.where(jnp.isfinite(c_next), c_next, 0.0)
         a = jnp.where(first, self.target_alive, alive_fraction)
-        log_mu = jnp.log(state.hardness) + self.mu_gain * (self.target_alive - a)
-        lo, hi = jnp.log(self.mu / self.mu_range), jnp.log(self.mu * self.mu_range)
+        lagging = (c_req > c_next) | (a < 0.5 * self.target_alive)
+        step = jnp.where(first, 0.0, jnp.where(lagging, self.mu_gain, -self.mu_gain))
+        log_mu = jnp.log(state.hardness) + step
+        lo, hi = jnp.log(self.mu), jnp.log(self.mu * self.mu_range)
         mu_next = jnp.exp(jnp.clip(log_mu, lo, hi))
         f = jnp.float32
         return AdaptiveState(f(c_next), f(mu_next), f(c_max))
