@@ -6,10 +6,9 @@ distance between a line segment and an axis-aligned box, computed exactly.
 
 * capsule-to-box: segment-to-box distance minus the capsule radius;
 * box-to-box (the hull against the obstacle's outer shell): for two disjoint
-  convex polyhedra the closest pair of points always lies on an edge of one of
-  them, so the distance is the minimum over the 12 edges of each box of the
-  edge-to-other-box distance (the obstacle's edges are moved into the hull's
-  frame for the second half).
+  boxes a closest pair of points is vertex-face, edge-edge or face-vertex, so
+  the distance is the minimum of the 12 edge-to-box distances of the hull and
+  the 8 corner-to-hull distances of the obstacle (moved into the hull frame).
 
 Exterior distances are exact (up to float32 rounding). Inside contact the value
 is negative and measures penetration (the most negative box SDF among the
@@ -45,38 +44,70 @@ def segment_box_distance(a: jnp.ndarray, b: jnp.ndarray, half: jnp.ndarray) -> j
     Returns:
         (...,) the distance, exact when the segment is outside the box.
 
-    The squared exterior distance f(t) = Σ_i max(0, |a_i + t d_i| - h_i)² is convex
-    and piecewise quadratic in t ∈ [0, 1], with knots where a coordinate crosses a
-    face plane. Between consecutive knots the active faces are fixed, so the
-    minimiser of that piece is closed form; the minimum over the pieces is exact.
+    The squared exterior distance f(t) = Σ_i max(0, |a_i + t d_i| - h_i)² is convex,
+    continuously differentiable and piecewise quadratic in t ∈ [0, 1], with knots
+    where a coordinate crosses a face plane. With L the largest knot where f' < 0
+    and R the smallest where f' >= 0 (0 and 1 count as knots), the minimiser lies
+    in [L, R] and no knot lies strictly inside, so the active faces are fixed there
+    and the minimiser is closed form. No sorting is needed. For a segment that
+    enters the box, the box SDF at the middle of its inside part is also taken,
+    which makes the value negative (a penetration measure).
     """
     a, b, half = jnp.broadcast_arrays(a, b, half)
-    d = b - a
-    safe_d = jnp.where(jnp.abs(d) > 1e-12, d, 1.0)
-    knots = jnp.concatenate(
-        [
-            jnp.where(jnp.abs(d) > 1e-12, (half - a) / safe_d, 0.0),
-            jnp.where(jnp.abs(d) > 1e-12, (-half - a) / safe_d, 0.0),
-            jnp.zeros(a.shape[:-1] + (1,), a.dtype),
-            jnp.ones(a.shape[:-1] + (1,), a.dtype),
-        ],
-        axis=-1,
+    return _segment_box_soa(
+        [a[..., i] for i in range(3)], [b[..., i] for i in range(3)], [half[..., i] for i in range(3)]
     )
-    knots = jnp.sort(jnp.clip(knots, 0.0, 1.0), axis=-1)  # (..., 8)
-    lo, hi = knots[..., :-1], knots[..., 1:]  # (..., 7) pieces
+
+
+def _segment_box_soa(a: list, b: list, h: list) -> jnp.ndarray:
+    """:func:`segment_box_distance` on coordinates given as 3 separate arrays each.
+
+    Structure of arrays: every operation is elementwise on (...,) arrays, which XLA
+    fuses into one vectorised loop (about 10 times faster than a trailing axis of 3).
+    """
+    a, b, h = (jnp.broadcast_arrays(*a, *b, *h)[3 * j : 3 * j + 3] for j in range(3))
+    d = [b[i] - a[i] for i in range(3)]
+    nz = [jnp.abs(d[i]) > 1e-12 for i in range(3)]
+    inv = [1.0 / jnp.where(nz[i], d[i], 1.0) for i in range(3)]
+    t_p = [jnp.where(nz[i], (h[i] - a[i]) * inv[i], 0.0) for i in range(3)]
+    t_m = [jnp.where(nz[i], (-h[i] - a[i]) * inv[i], 0.0) for i in range(3)]
+    zero = jnp.zeros_like(d[0])
+    one = zero + 1.0
+    lo, hi = zero, one
+    for k in [jnp.clip(t, 0.0, 1.0) for t in t_p + t_m] + [zero, one]:
+        slope = zero  # f'(k) / 2
+        for i in range(3):
+            x = a[i] + k * d[i]
+            slope = slope + jnp.maximum(jnp.abs(x) - h[i], 0.0) * jnp.sign(x) * d[i]
+        lo = jnp.where(slope < 0, jnp.maximum(lo, k), lo)
+        hi = jnp.where(slope >= 0, jnp.minimum(hi, k), hi)
+    hi = jnp.maximum(hi, lo)
     mid = 0.5 * (lo + hi)
-    x_mid = a[..., None, :] + mid[..., None] * d[..., None, :]  # (..., 7, 3)
-    h = half[..., None, :]
-    side = jnp.where(x_mid > h, 1.0, jnp.where(x_mid < -h, -1.0, 0.0))
-    offset = a[..., None, :] - side * h  # active coordinate: offset + t d
-    dd = d[..., None, :]
-    active = side != 0.0
-    num = jnp.sum(jnp.where(active, offset * dd, 0.0), axis=-1)
-    den = jnp.sum(jnp.where(active, dd * dd, 0.0), axis=-1)
+    num, den = zero, zero
+    for i in range(3):
+        x = a[i] + mid * d[i]
+        side = jnp.where(x > h[i], 1.0, jnp.where(x < -h[i], -1.0, 0.0))
+        active = side != 0.0
+        num = num + jnp.where(active, (a[i] - side * h[i]) * d[i], 0.0)
+        den = den + jnp.where(active, d[i] * d[i], 0.0)
     t = jnp.where(den > 1e-18, -num / jnp.where(den > 1e-18, den, 1.0), mid)
     t = jnp.clip(t, lo, hi)
-    pts = a[..., None, :] + t[..., None] * dd
-    return jnp.min(box_sdf(pts, h), axis=-1)
+    # The part of the segment inside all three slabs, [enter, leave], and its middle.
+    enter, leave = zero, one
+    for i in range(3):
+        enter = jnp.where(nz[i], jnp.maximum(enter, jnp.minimum(t_p[i], t_m[i])), enter)
+        leave = jnp.where(nz[i], jnp.minimum(leave, jnp.maximum(t_p[i], t_m[i])), leave)
+    enter = jnp.clip(enter, 0.0, 1.0)
+    inner = 0.5 * (enter + jnp.maximum(jnp.clip(leave, 0.0, 1.0), enter))
+
+    def sdf(t):
+        q = [jnp.abs(a[i] + t * d[i]) - h[i] for i in range(3)]
+        out = jnp.sqrt(
+            jnp.maximum(q[0], 0.0) ** 2 + jnp.maximum(q[1], 0.0) ** 2 + jnp.maximum(q[2], 0.0) ** 2
+        )
+        return out + jnp.minimum(jnp.maximum(jnp.maximum(q[0], q[1]), q[2]), 0.0)
+
+    return jnp.minimum(sdf(t), sdf(inner))
 
 
 def capsule_box_distance(
@@ -121,21 +152,34 @@ def box_box_distance(
         rot: (..., 3, 3) its rotation matrix (columns are its axes in the world frame).
         half: (3,) its half sizes.
         box_centre, box_half: (3,) the static axis-aligned box.
+    Returns:
+        (...,) the distance: the minimum of the 12 edge-to-box distances of the moving
+        box and the 8 corner-to-box distances of the static one.
     """
+    dt = centre.dtype
+    c = [centre[..., i, None] for i in range(3)]
+    r = [[rot[..., i, j, None] for j in range(3)] for i in range(3)]
+    bc = np.asarray(box_centre, np.float64)
+    # Edges of the moving box, in the static box frame: c + R s - box_centre, (..., 12) per coordinate.
     s, e = box_edges(half)
-    s, e = jnp.asarray(s, centre.dtype), jnp.asarray(e, centre.dtype)
-    # Edges of the moving box, in the static box frame.
-    off = (centre - jnp.asarray(box_centre, centre.dtype))[..., None, :]
-    a1 = off + jnp.einsum("...ij,kj->...ki", rot, s)
-    b1 = off + jnp.einsum("...ij,kj->...ki", rot, e)
-    d1 = segment_box_distance(a1, b1, jnp.asarray(box_half, centre.dtype))
-    # Edges of the static box, in the moving box frame.
-    s2, e2 = box_edges(box_half)
-    rel_s = jnp.asarray(s2 + np.asarray(box_centre), centre.dtype) - centre[..., None, :]
-    rel_e = jnp.asarray(e2 + np.asarray(box_centre), centre.dtype) - centre[..., None, :]
-    a2 = jnp.einsum("...ji,...kj->...ki", rot, rel_s)
-    b2 = jnp.einsum("...ji,...kj->...ki", rot, rel_e)
-    d2 = segment_box_distance(a2, b2, jnp.asarray(half, centre.dtype))
+
+    def world(pts, i):
+        return c[i] - bc[i] + sum(r[i][j] * jnp.asarray(pts[:, j], dt) for j in range(3))
+
+    d1 = _segment_box_soa(
+        [world(s, i) for i in range(3)],
+        [world(e, i) for i in range(3)],
+        [jnp.asarray(box_half[i], dt) for i in range(3)],
+    )
+    # Corners of the static box, in the moving box frame: R^T (p - c). Every closest pair not
+    # involving an edge of the moving box involves a corner of the static box (corner to face).
+    corners = box_corners(box_half) + bc
+    q = [
+        jnp.abs(sum(r[i][j] * (jnp.asarray(corners[:, i], dt) - c[i]) for i in range(3))) - half[j]
+        for j in range(3)
+    ]
+    outside = jnp.sqrt(sum(jnp.maximum(qj, 0.0) ** 2 for qj in q))
+    d2 = outside + jnp.minimum(jnp.maximum(jnp.maximum(q[0], q[1]), q[2]), 0.0)
     return jnp.minimum(jnp.min(d1, axis=-1), jnp.min(d2, axis=-1))
 
 

@@ -1,0 +1,173 @@
+"""The two UVMS rollout backends behind one interface: agreement, solver hook-up, bad input."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+import ebmbd
+from ebmbd.backends import backend_class, make_backend
+from ebmbd.envs import uvms
+from ebmbd.envs.uvms import task
+
+STEPS_1S = 34  # 34 steps of 0.03 s: just over 1 s
+
+
+@pytest.fixture(scope="module")
+def native():
+    return uvms.problem(horizon=STEPS_1S)
+
+
+@pytest.fixture(scope="module")
+def mjx_problem():
+    return uvms.problem(backend="mjx", horizon=STEPS_1S)
+
+
+def _decisions(n, horizon, seed=0):
+    return jnp.asarray(np.random.default_rng(seed).normal(size=(n, horizon, 11)), jnp.float32)
+
+
+def test_unknown_backend_is_a_value_error():
+    with pytest.raises(ValueError, match="unknown backend 'bullet'.*mujoco, mjx"):
+        uvms.problem(backend="bullet")
+    with pytest.raises(TypeError, match="backend must be a string"):
+        backend_class(3)
+
+
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        ({"horizon": 0}, "horizon must be a positive integer"),
+        ({"control_weights": (1.0, 2.0)}, "control_weights must be 11"),
+        ({"timestep": -0.1}, "timestep must be in"),
+        ({"arm_start": (0.0, 9.0, 0.0)}, "outside the joint ranges"),
+        ({"nthread": 0}, "nthread must be a positive integer"),
+    ],
+)
+def test_bad_problem_arguments(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        uvms.problem(**kwargs)
+
+
+def test_native_rejects_bad_controls(native):
+    with pytest.raises(ValueError, match="controls must have shape"):
+        native.backend.rollout_numpy(np.zeros((2, 5, 7)))
+    with pytest.raises(ValueError, match="qpos0 must have shape"):
+        make_backend("mujoco", native.info["model"], np.zeros(3))
+
+
+def test_native_sensors_are_those_of_the_returned_states(native):
+    """sensordata[t] is the kinematics of qpos[t] for t = 0..H (x_0 included, x_H included)."""
+    m = native.info["model"]
+    u = np.asarray(native.actions(_decisions(3, STEPS_1S)))
+    sens, qpos = native.backend.rollout_numpy(u)
+    assert sens.shape == (3, STEPS_1S + 1, m.nsensordata) and qpos.shape == (3, STEPS_1S + 1, m.nq)
+    np.testing.assert_allclose(qpos[:, 0], np.broadcast_to(native.info["qpos0"], (3, m.nq)))
+    d = mujoco.MjData(m)
+    for b in range(3):
+        for t in (0, 1, STEPS_1S // 2, STEPS_1S):
+            d.qpos[:] = qpos[b, t]
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_sensorPos(m, d)
+            np.testing.assert_allclose(sens[b, t], d.sensordata, atol=1e-12)
+
+
+def test_native_matches_a_plain_mj_step_loop(native):
+    m = native.info["model"]
+    u = np.asarray(native.actions(_decisions(1, STEPS_1S, seed=3)))[0]
+    _, qpos = native.backend.rollout_numpy(u[None])
+    d = mujoco.MjData(m)
+    d.qpos[:] = native.info["qpos0"]
+    for t in range(STEPS_1S):
+        d.ctrl[:] = u[t]
+        mujoco.mj_step(m, d)
+    np.testing.assert_allclose(qpos[0, -1], d.qpos, atol=1e-12)
+
+
+def test_evaluate_matches_the_task_functions(native):
+    """The solver's batch evaluator equals cost and g computed from the rollout, and handles extra axes."""
+    y = _decisions(4, STEPS_1S, seed=1)
+    ev = native.evaluate(y)
+    u = native.actions(y)
+    sens, _ = native.backend.rollout(u)
+    geo = native.geometry
+    np.testing.assert_allclose(ev.cost, task.trajectory_cost(sens, u, geo, native.control_weights), rtol=1e-6)
+    np.testing.assert_allclose(ev.constraints, jnp.min(task.clearance(sens, geo), axis=-2), atol=1e-6)
+    # Under vmap (solve_batch's seed axis) the callback flattens the leading axes into one batch.
+    ev2 = jax.vmap(native.evaluate)(jnp.stack([y, y[::-1]]))
+    np.testing.assert_allclose(ev2.cost[0], ev.cost, rtol=1e-6)
+    np.testing.assert_allclose(ev2.cost[1], ev.cost[::-1], rtol=1e-6)
+
+
+def test_cost_terms_by_hand(native):
+    """J = Σ_t (10‖w_t - r‖ + ‖Λu_t‖ + ‖Im q_t‖) + 100 (10‖w_H - r‖ + ‖Im q_H‖), from the raw sensors."""
+    geo = native.geometry
+    y = _decisions(1, STEPS_1S, seed=5)
+    u = np.asarray(native.actions(y))[0]
+    sens, _ = native.backend.rollout_numpy(u[None])
+    s = sens[0]
+    a, _ = geo.slices["wrist_pos"]
+    qa, _ = geo.slices["hull_quat"]
+    stage = 10 * np.linalg.norm(s[:, a : a + 3] - geo.target, axis=1) + np.linalg.norm(
+        s[:, qa + 1 : qa + 4], axis=1
+    )
+    expected = stage[:-1].sum() + np.linalg.norm(u * native.control_weights, axis=1).sum() + 100 * stage[-1]
+    assert float(native.evaluate(y).cost[0]) == pytest.approx(expected, rel=1e-5)
+
+
+def test_actions_are_scaled_and_clipped(native):
+    y = jnp.zeros((STEPS_1S, 11)).at[0].set(jnp.array([1.0] * 8 + [1.0] * 3)).at[1].set(100.0)
+    u = np.asarray(native.actions(y))
+    np.testing.assert_allclose(u[0], [20.0] * 8 + [0.5] * 3)
+    np.testing.assert_allclose(u[1], [51.5] * 8 + [1.0] * 3)
+
+
+def test_native_and_mjx_agree_over_one_second(native, mjx_problem):
+    """Same controls, both backends: wrist positions agree to 1e-4 m over 1 s; so do J and g."""
+    y = _decisions(3, STEPS_1S, seed=2)
+    u = native.actions(y)
+    sens_n, qpos_n = native.backend.rollout(u)
+    sens_j, qpos_j = jax.jit(mjx_problem.backend.rollout)(u)
+    geo = native.geometry
+    wn, wj = task.sensor(sens_n, geo, "wrist_pos"), task.sensor(sens_j, geo, "wrist_pos")
+    assert float(jnp.max(jnp.linalg.norm(wn - wn[:, :1], axis=-1))) > 0.01  # the wrist does move
+    assert float(jnp.max(jnp.abs(wn - wj))) < 1e-4
+    assert float(jnp.max(jnp.abs(qpos_n - qpos_j))) < 1e-3
+    w = native.control_weights
+    np.testing.assert_allclose(
+        task.trajectory_cost(sens_j, u, geo, w), task.trajectory_cost(sens_n, u, geo, w), rtol=1e-4
+    )
+    np.testing.assert_allclose(task.clearance(sens_j, geo), task.clearance(sens_n, geo), atol=1e-4)
+
+
+def test_solve_batch_native_short_horizon():
+    p = uvms.problem(horizon=8)
+    method = ebmbd.EBMBD(
+        num_samples=8, num_steps=3, temperature=1.0, barrier=ebmbd.EmergingBarrier(0.3, 0.5, 1.0)
+    )
+    res = ebmbd.solve_batch(p, method, seeds=[0, 1])
+    assert res.states.shape == (2, 9, 10) and res.actions.shape == (2, 8, 11)
+    assert res.success.shape == (2,) and res.success.dtype == bool
+    assert res.extras["wrist"].shape == (2, 9, 3)
+    # The reported cost is that of the returned decision.
+    again = p.evaluate(jnp.asarray(res.decision))
+    np.testing.assert_allclose(res.cost, again.cost, rtol=1e-5)
+    # Same seed, same answer.
+    single = ebmbd.solve(p, method, seed=1)
+    np.testing.assert_allclose(single.cost, res.cost[1], rtol=1e-5)
+
+
+def test_solve_mjx_short_horizon_matches_native():
+    """The unchanged algorithm on the MJX backend gives the native backend's answer (tiny sizes)."""
+    method = ebmbd.MBD(num_samples=4, num_steps=2, temperature=1.0)
+    pn = uvms.problem(horizon=5)
+    pj = uvms.problem(backend="mjx", horizon=5)
+    rn = ebmbd.solve(pn, method, seed=3)
+    rj = ebmbd.solve(pj, method, seed=3)
+    assert rj.states.shape == (6, 10)
+    np.testing.assert_allclose(rj.cost, rn.cost, rtol=1e-4)
+    np.testing.assert_allclose(rj.states, rn.states, atol=1e-4)
+    assert bool(rj.success) == bool(rn.success)
