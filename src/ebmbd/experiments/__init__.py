@@ -6,6 +6,7 @@ is listed in ``REPRODUCERS``; ``ebmbd reproduce NAME`` runs it.
 
 REPRODUCERS: dict[str, str] = {
     "table1": "ebmbd.experiments.table1",
+    "table2": "ebmbd.experiments.table2",
     "comparison": "ebmbd.experiments.comparison",
     "figures": "ebmbd.experiments.figures",
 }

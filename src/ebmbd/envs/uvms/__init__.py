@@ -28,16 +28,23 @@ published figures (``shared/reference/uvms.md``); see its header comment.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from pathlib import Path
+import os
 
-import jax.numpy as jnp
-import mujoco
-import numpy as np
+# Offscreen rendering on a headless CPU machine: EGL (Mesa) unless the user chose otherwise.
+# It must be set before mujoco is imported.
+if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+    os.environ["MUJOCO_GL"] = "egl"
 
-from ebmbd.backends import make_backend
-from ebmbd.envs.uvms import task
-from ebmbd.problems import Evaluation
+from dataclasses import dataclass, field  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import jax.numpy as jnp  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ebmbd.backends import make_backend  # noqa: E402
+from ebmbd.envs.uvms import task  # noqa: E402
+from ebmbd.problems import Evaluation  # noqa: E402
 
 MODEL_PATH = Path(__file__).with_name("uvms.xml")
 NUM_THRUSTERS = 8
@@ -118,7 +125,7 @@ class UVMSProblem:
 
     def outputs(self, decision: jnp.ndarray) -> dict[str, jnp.ndarray]:
         """``actions`` (H, 11), ``states`` qpos (H+1, 10), ``wrist`` (H+1, 3), ``clearance`` (H+1,),
-        ``success`` and ``final_distance`` (‖ξ_w - r_t‖ at x_H)."""
+        ``success``, ``final_inside`` (wrist in the box at x_H) and ``final_distance`` (‖ξ_w - r_t‖ at x_H)."""
         u = self.actions(decision)
         sens, qpos = self.backend.rollout(u[None])
         sens, qpos = sens[0], qpos[0]
@@ -131,6 +138,7 @@ class UVMSProblem:
             "wrist": wrist,
             "clearance": clear,
             "success": inside & (jnp.min(clear) >= 0),
+            "final_inside": inside,
             "final_distance": jnp.linalg.norm(wrist[-1] - jnp.asarray(self.geometry.target, wrist.dtype)),
         }
 
