@@ -90,6 +90,7 @@ def test_update_is_jittable_and_handles_nan_and_no_constraints():
         {"mu_range": 0.5},
         {"envelope_power": 0.0},
         {"min_alive": 1.0},
+        {"mu_decay_closed": -1.0},
         {"aggregation": "max"},
     ],
 )
@@ -118,7 +119,7 @@ def test_solves_a_vector_constrained_problem(aggregation):
     assert np.all(np.linalg.norm(res.x, axis=1) <= 1.5 + 1e-6) and np.all(res.x[:, 1] >= 0.2 - 1e-6)
     assert np.all(np.linalg.norm(res.x - np.array([1.486, 0.2]), axis=1) < 0.1)
     off = res.history.offset
-    k_close = int(np.ceil(0.85 * 39))
+    k_close = int(np.ceil(0.9 * 39))
     assert np.all(off[:, k_close:] == 0.0)
 
 

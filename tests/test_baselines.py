@@ -141,21 +141,45 @@ def test_comparison_command_small(tmp_path):
             str(tmp_path / "cmp"),
             "--seeds",
             "2",
-            "--nlp-seeds",
-            "1",
             "--tasks",
             "2d-r0.8",
             "--methods",
-            "mppi,direct-nlp-si",
+            "mppi",
             "--uvms-seeds",
             "0",
         ]
     )
     assert comparison.main(args) == 0
     data = json.loads((tmp_path / "cmp" / "comparison.json").read_text())
-    rows = data["rows"]["2d-r0.8"]
-    assert rows["mppi"]["n"] == 2 and rows["direct-nlp-si"]["n"] == 1
-    assert "ipopt_status" in rows["direct-nlp-si"]
+    row = data["rows"]["2d-r0.8"]["mppi"]
+    assert row["n"] == 2 and 0 <= row["feasible_pct"] <= 100 and np.isfinite(row["mean_cost"])
     assert (tmp_path / "cmp" / "comparison.md").exists() and (tmp_path / "cmp" / "comparison.png").exists()
+    # resuming reuses the records: same table
+    args.resume = True
+    assert comparison.main(args) == 0
+    assert json.loads((tmp_path / "cmp" / "comparison.json").read_text())["rows"] == data["rows"]
     with pytest.raises(ValueError):
         comparison.main(p.parse_args(["--out", str(tmp_path / "x"), "--tasks", "moon"]))
+
+
+def test_comparison_summary_counts_ipopt_statuses(tmp_path):
+    from ebmbd.experiments import common, comparison
+
+    out = common.prepare_out_dir(tmp_path / "s")
+    group = comparison.group_name("2d-r0.8", "direct-nlp")
+    for seed, (status, feasible) in enumerate(
+        [("Solve_Succeeded", True), ("Maximum_Iterations_Exceeded", False)]
+    ):
+        rec = {
+            "cost": 200.0 + seed,
+            "margin": 0.01 if feasible else -0.1,
+            "feasible": feasible,
+            "runtime_s": 1.0,
+            "ipopt_status": status,
+        }
+        common.write_json_atomic(common.record_path(out, group, seed), rec)
+    rows = comparison.summarise(out, {("2d-r0.8", "direct-nlp"): [0, 1]})
+    r = rows["2d-r0.8"]["direct-nlp"]
+    assert r["ipopt_status"] == {"Maximum_Iterations_Exceeded": 1, "Solve_Succeeded": 1}
+    assert r["feasible_pct"] == 50.0 and r["mean_cost"] == 200.5 and r["mean_cost_feasible"] == 200.0
+    assert "IPOPT: Maximum_Iterations_Exceeded ×1, Solve_Succeeded ×1" in comparison.markdown(rows)

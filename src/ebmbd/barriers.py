@@ -182,9 +182,11 @@ class AdaptiveBarrier(Barrier):
        most Δ_max per step), is pushed on by the envelope when the samples lag,
        and backs off (rises) when fewer than ρ_min would survive. For p >= p_close
        ``params`` returns c_s = 0 exactly: the last steps run on the true constraint.
-    3. **Hardness.** log μ_{k+1} = log μ_k ± ``mu_gain``: up when the samples lag
+    3. **Hardness.** log μ_{k+1} = log μ_k + ``mu_gain`` when the samples lag
        (c_req > c_{k+1}, i.e. fewer than ρ would survive the next offset, or
-       a_k < ρ/2), down otherwise; μ ∈ [μ₀, μ₀ · ``mu_range``], μ₀ = ``mu``.
+       a_k < ρ/2), otherwise log μ_k - ``mu_gain`` (- ``mu_decay_closed`` once c = 0:
+       then alive means truly feasible, so a healthy a_k lets the boundary layer
+       shrink quickly toward the cheaper boundary); μ ∈ [μ₀, μ₀ · ``mu_range``], μ₀ = ``mu``.
 
     Derivation from Theorem 1. In the local regime the iterate sits in the boundary
     layer g(x*) >= μ_{s+1}/L_J - c_{s+1}, and a sample is alive with probability at
@@ -217,18 +219,20 @@ class AdaptiveBarrier(Barrier):
         mu_range: μ stays within [μ₀, μ₀ · mu_range].
         envelope_power: exponent of the closing envelope (2: see the derivation).
         min_alive: ρ_min of the back-off; 0 disables it.
+        mu_decay_closed: log-μ decrease per step in the closed phase (c = 0) when healthy.
         aggregation: ``"min"`` (paper) or ``"sum"`` (per-entry log barriers).
     """
 
     target_alive: float = 0.5
     initial_alive: float = 0.9
-    close_at: float = 0.85
+    close_at: float = 0.9
     max_rate: float = 1.0
     mu: float = 1.0
     mu_gain: float = 0.05
     mu_range: float = 100.0
     envelope_power: float = 2.0
     min_alive: float = 0.1
+    mu_decay_closed: float = 0.3
     aggregation: Aggregation = "min"
 
     def __post_init__(self):
@@ -248,6 +252,8 @@ class AdaptiveBarrier(Barrier):
             raise ValueError(f"mu_range must be >= 1, got {self.mu_range}")
         if not self.envelope_power > 0:
             raise ValueError(f"envelope_power must be > 0, got {self.envelope_power}")
+        if not self.mu_decay_closed >= 0:
+            raise ValueError(f"mu_decay_closed must be >= 0, got {self.mu_decay_closed}")
         if not 0 <= self.min_alive < 1:
             raise ValueError(f"min_alive must be in [0, 1), got {self.min_alive}; 0 disables the back-off")
         _check_aggregation(self.aggregation)
@@ -286,7 +292,9 @@ class AdaptiveBarrier(Barrier):
         c_next = jnp.where(jnp.isfinite(c_next), c_next, 0.0)
         a = jnp.where(first, self.target_alive, alive_fraction)
         lagging = (c_req > c_next) | (a < 0.5 * self.target_alive)
-        step = jnp.where(first, 0.0, jnp.where(lagging, self.mu_gain, -self.mu_gain))
+        closed = progress(k + 1, num_steps) >= self.close_at
+        down = jnp.where(closed, self.mu_decay_closed, self.mu_gain)
+        step = jnp.where(first, 0.0, jnp.where(lagging, self.mu_gain, -down))
         log_mu = jnp.log(state.hardness) + step
         lo, hi = jnp.log(self.mu), jnp.log(self.mu * self.mu_range)
         mu_next = jnp.exp(jnp.clip(log_mu, lo, hi))
