@@ -10,7 +10,7 @@ It also counts how often the problem's batch evaluator is traced into each compi
 program: the off path must contain exactly the one evaluation per step the algorithm
 needs (plus the final one), the on path one more per step (the iterate's g and J).
 
-    /work/venv/bin/python benchmarks/diagnostics_overhead.py [--repeats 5] [--seeds 50]
+    /work/venv/bin/python benchmarks/diagnostics_overhead.py [--repeats 3] [--seeds 50]
 """
 
 from __future__ import annotations
@@ -31,10 +31,10 @@ class CountingProblem:
     def __init__(self, problem):
         self._p = problem
         self.decision_shape = problem.decision_shape
-        self.evaluate_calls = 0
+        self.batch_sizes: list[int] = []
 
     def evaluate(self, decisions):
-        self.evaluate_calls += 1
+        self.batch_sizes.append(int(decisions.shape[0]))
         return self._p.evaluate(decisions)
 
     def outputs(self, decision):
@@ -44,16 +44,23 @@ class CountingProblem:
         return getattr(self._p, name)
 
 
-def traced_evaluations(problem, method, diagnostics: bool) -> int:
-    """Number of ``evaluate`` call sites in the compiled solve (``lax.scan`` traces its body once)."""
+def traced_evaluations(problem, method, diagnostics: bool) -> dict[int, int]:
+    """How often ``evaluate`` is traced while compiling a solve, by batch size.
+
+    Batch size N = ``num_samples`` is the per-step sample evaluation, 1 the per-step
+    iterate evaluation of the diagnostics, 2 the final (iterate, best sample) check.
+    """
     counting = CountingProblem(problem)
     ebmbd.solve_batch(counting, method, seeds=range(2), diagnostics=diagnostics)
-    return counting.evaluate_calls
+    out: dict[int, int] = {}
+    for n in counting.batch_sizes:
+        out[n] = out.get(n, 0) + 1
+    return dict(sorted(out.items()))
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=5, help="timed runs per setting (default 5)")
+    ap.add_argument("--repeats", type=int, default=3, help="timed runs per setting (default 3)")
     ap.add_argument("--seeds", type=int, default=50, help="trajectories per batch (default 50)")
     args = ap.parse_args()
     if args.repeats < 2 or args.seeds < 1:
@@ -90,8 +97,9 @@ def main() -> None:
     n_off = traced_evaluations(problem, method, False)
     n_on = traced_evaluations(problem, method, True)
     print(
-        f"evaluate() call sites in the compiled solve: off {n_off} (one per step + the final one), "
-        f"on {n_on} (+1 per step: the iterate)"
+        f"evaluate() traced while compiling, {{batch size: times}}: off {n_off}, on {n_on} "
+        f"(N = {method.num_samples}: the samples of a step; 1: the iterate, diagnostics only; "
+        "2: the final check)"
     )
     h = ebmbd.solve_batch(problem, method, seeds=range(2)).history
     print(
