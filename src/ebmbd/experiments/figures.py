@@ -581,6 +581,18 @@ def bound_figure(out: Path, args) -> dict:
         }
         for kap, r in results.items()
     }
+    from scipy.stats import binom
+
+    for kap, r in results.items():
+        # pooled over seeds: the bound depends on the schedule only, so the alive count of a
+        # step summed over seeds is a sum of binomials with p ≥ bound if Theorem 1 holds
+        n = 200 * len(seeds)
+        pooled = np.rint(_arr(r["alive_mean"]) * n)
+        th = _arr(r["theorem1"])
+        pv = binom.cdf(pooled[1:], n, th[1:])
+        below = [int(k) + 1 for k in np.flatnonzero(pv < 1e-3 / pv.size)]
+        data["summary"][kap]["theorem1_pooled_violated_steps"] = below
+        r["pooled_violated_steps"] = below
     common.write_json_atomic(out / "bound.json", data)
     _plot_bound(out, results, consts, len(seeds))
     return data
@@ -611,8 +623,8 @@ def _plot_bound(out: Path, results: dict, consts: dict, n_seeds: int) -> None:
         ax.set_ylim(-0.02, 1.02)
         ax.set_ylabel("P(sample alive)")
         ax.set_title(
-            f"κ = {kap}: measured below Theorem 1 (p < 1e-3) at "
-            f"{100 * r['frac_steps_below_theorem1']:.1f} % of seed-steps",
+            f"κ = {kap}: pooled measurement significantly below Theorem 1 at "
+            f"{len(r['pooled_violated_steps'])} steps {r['pooled_violated_steps'][:6]}",
             fontsize=9,
         )
         ax.grid(alpha=0.25)
@@ -755,6 +767,10 @@ OUTPUTS = {
 }
 
 
+def _fmt_value(v) -> str:
+    return f"{v:.4g}" if isinstance(v, int | float) else str(v)
+
+
 def main(args: argparse.Namespace) -> int:
     names = _check_args(args)
     out = common.prepare_out_dir(args.out, force=args.force, resume=args.resume)
@@ -774,6 +790,6 @@ def main(args: argparse.Namespace) -> int:
                 )
         if name == "bound":
             for kap, row in data["summary"].items():
-                print(f"  κ = {kap}: " + ", ".join(f"{k} {v:.4g}" for k, v in row.items()))
+                print(f"  κ = {kap}: " + ", ".join(f"{k} {_fmt_value(v)}" for k, v in row.items()))
     common.write_json_atomic(out / "figures_timings.json", timings)
     return 0
