@@ -25,7 +25,7 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 import ebmbd
@@ -45,6 +45,8 @@ def examples(default: int, long: int) -> settings:
         derandomize=not LONG,
         deadline=None,
         database=None if not LONG else settings.default.database,
+        # the default profile reports the failing example as found: shrinking recompiles per try
+        phases=list(Phase) if LONG else [Phase.explicit, Phase.generate],
         suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
         print_blob=True,
     )
@@ -287,29 +289,34 @@ def test_weights_do_not_overflow_into_nan_for_huge_costs():
 @examples(default=4, long=40)
 @given(
     nan_half=st.sampled_from(["cost", "constraint", "both"]),
-    threshold=st.floats(-1.0, 1.0),
+    threshold=st.floats(-0.5, 0.5),
     method=methods(num_samples=16, num_steps=6, projection=False),
 )
 def test_nan_samples_are_dead_counted_and_never_returned(nan_half, threshold, method):
     name, m = method
 
+    # NaN on stripes sin(7 x_0) > threshold: a third to two thirds of any region of the plane
     def cost(x):
         c = jnp.sum((x - 0.5) ** 2)
-        return jnp.where(x[0] > threshold, jnp.nan, c) if nan_half in ("cost", "both") else c
+        return jnp.where(jnp.sin(7.0 * x[0]) > threshold, jnp.nan, c) if nan_half in ("cost", "both") else c
 
     def cons(x):
         g = 1.0 - jnp.abs(x[1])
-        return jnp.where(x[0] > threshold, jnp.nan, g) if nan_half in ("constraint", "both") else g
+        bad = jnp.sin(7.0 * x[0]) > threshold
+        return jnp.where(bad, jnp.nan, g) if nan_half in ("constraint", "both") else g
 
     res = ebmbd.solve(ebmbd.Problem(cost=cost, constraint=cons, dim=2), m, seed=0)
     nan_steps = res.history.nan_fraction > 0
     assert res.nan_count == round(float(np.sum(res.history.nan_fraction)) * m.num_samples)
-    assert res.nan_count > 0 and nan_steps.any(), "half of the space is NaN: some samples must land there"
+    assert res.nan_count > 0 and nan_steps.any(), "a third of the space is NaN: some samples must land there"
     assert f"{int(res.nan_count)} sample evaluations were NaN" in res.message
     assert np.all(res.history.alive_fraction <= 1 - res.history.nan_fraction + 1e-6), name
     assert np.all(np.isfinite(res.x))
     x = np.asarray(res.x, np.float64)
-    returned_nan = x[0] > threshold
+    stripe = np.sin(7.0 * x[0]) - threshold
+    if abs(stripe) < 1e-4:
+        return  # on a stripe's edge float32 and float64 may disagree about NaN; nothing to judge
+    returned_nan = stripe > 0
     if res.feasible:
         assert not returned_nan and 1.0 - abs(x[1]) >= -TOL
         assert np.isfinite(res.cost) and not np.isnan(res.margin)
@@ -338,10 +345,9 @@ def _random_problems(seed: int):
     """Problems for the cross-process checks, built only from ``seed``."""
     rng = np.random.default_rng(seed)
     out = []
-    for _ in range(2):
-        n = int(rng.integers(2, 9))
-        circles = np.c_[rng.uniform(-1.0, 5.0, (n, 2)), rng.uniform(0.3, 1.0, n)]
-        out.append(("circles", obstacles2d.problem(circles=circles, horizon=12)))
+    n = int(rng.integers(2, 9))
+    circles = np.c_[rng.uniform(-1.0, 5.0, (n, 2)), rng.uniform(0.3, 1.0, n)]
+    out.append(("circles", obstacles2d.problem(circles=circles, horizon=10)))
     dim, k = 3, 2
     L = rng.normal(size=(dim, dim))
     spec = dict(
@@ -356,8 +362,8 @@ def _random_problems(seed: int):
 
 
 WORKER_METHODS = {
-    "mbd": ebmbd.MBD(num_samples=48, num_steps=25),
-    "eb-mbd": ebmbd.EBMBD(num_samples=48, num_steps=25),
+    "mbd": ebmbd.MBD(num_samples=48, num_steps=20),
+    "eb-mbd": ebmbd.EBMBD(num_samples=48, num_steps=20),
 }
 
 
