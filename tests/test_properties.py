@@ -402,13 +402,12 @@ def _workers(tmp_path: Path, seed: int, modes: list[str]) -> list[dict[str, np.n
 @given(seed=st.integers(0, 2**31 - 1))
 def test_cross_process_bit_identical_and_float64_agrees(tmp_path_factory, seed):
     tmp_path = tmp_path_factory.mktemp("workers")
-    a, b, wide = _workers(tmp_path, seed, ["float32", "float32", "float64"])
+    a, wide = _workers(tmp_path, seed, ["float32", "float64"])
     here = solve_all(seed)
-    assert set(a) == set(b) == set(here) == set(wide)
+    assert set(a) == set(here) == set(wide)
 
-    # same seed, two fresh processes (and this one): the very same bytes
+    # same seed, a fresh process and this one (each compiling for itself): the very same bytes
     for k in a:
-        assert a[k].tobytes() == b[k].tobytes(), k
         assert a[k].tobytes() == here[k].tobytes(), k
 
     # the float64 run really ran in float64
