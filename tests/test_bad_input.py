@@ -566,3 +566,67 @@ def test_cli_demo_zero_seeds(capsys):
     rc, err = _cli(["demo", "--seeds", "0"], capsys)
     assert rc == 2
     assert "argument --seeds: expected a positive integer, got 0" in err.strip().splitlines()[-1]
+
+
+# --------------------------------------------------------------------------- the UVMS task and its backends
+@pytest.fixture
+def uvms():
+    pytest.importorskip("mujoco")
+    return get_env("uvms")
+
+
+@pytest.mark.parametrize(
+    "kw, exc, match",
+    [
+        (dict(backend="bullet"), ValueError, r"unknown backend 'bullet'; choose one of: mujoco, mjx"),
+        (dict(backend=None), TypeError, r"backend must be a string such as 'mujoco' or 'mjx', got NoneType"),
+        (dict(horizon=0), ValueError, r"horizon must be a positive integer, got 0"),
+        (dict(horizon=1.5), ValueError, r"horizon must be a positive integer, got 1.5"),
+        (
+            dict(control_weights=(0.1, 0.1, 0.1)),
+            ValueError,
+            r"control_weights must be 11 non-negative numbers",
+        ),
+        (dict(control_weights=(-0.1,) * 11), ValueError, r"control_weights must be 11 non-negative numbers"),
+        (dict(timestep=0.5), ValueError, r"timestep must be in \(0, 0.1\] s, got 0.5"),
+        (
+            dict(arm_start=(10.0, 10.0, 10.0)),
+            ValueError,
+            r"arm start \(10.0, 10.0, 10.0\) is outside the joint",
+        ),
+    ],
+    ids=[
+        "backend-name",
+        "backend-type",
+        "horizon-zero",
+        "horizon-float",
+        "weights-shape",
+        "weights-neg",
+        "timestep",
+        "arm-start",
+    ],
+)
+def test_uvms_problem_rejects(uvms, kw, exc, match):
+    with pytest.raises(exc, match=match):
+        uvms.problem(**kw)
+
+
+def test_uvms_backend_registry_rejects_unknown_name():
+    pytest.importorskip("mujoco")
+    from ebmbd.backends import backend_class
+
+    with pytest.raises(ValueError, match=r"unknown backend 'MJX'; choose one of: mujoco, mjx"):
+        backend_class("MJX")
+
+
+def test_cli_table2_unknown_backend_leaves_no_out_dir(uvms, capsys, tmp_path):
+    rc, err = _cli(["reproduce", "table2", "--backend", "physx", "--out", str(tmp_path / "o")], capsys)
+    assert rc == 2
+    _assert_one_line(err, "unknown backend 'physx'; choose one of: mujoco, mjx")
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_table2_bad_counts(uvms, capsys, tmp_path):
+    rc, err = _cli(["reproduce", "table2", "--horizon", "0", "--out", str(tmp_path / "o")], capsys)
+    assert rc == 2
+    _assert_one_line(err, "--horizon must be positive, got 0")

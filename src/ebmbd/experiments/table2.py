@@ -288,6 +288,10 @@ def main(args: argparse.Namespace) -> int:
         v = getattr(args, flag)
         if v is not None and v <= 0:
             raise ValueError(f"--{flag} must be positive, got {v}")
+    from ebmbd.backends import BACKENDS
+
+    if args.backend not in BACKENDS:  # before --out is created: a rejected run leaves nothing behind
+        raise ValueError(f"unknown backend {args.backend!r}; choose one of: {', '.join(BACKENDS)}")
     out = common.prepare_out_dir(args.out, force=args.force, resume=args.resume)
     problem = _problem(args)
     methods = _methods(args)
