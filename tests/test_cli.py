@@ -42,11 +42,16 @@ def test_help_for_every_command(command, capsys):
     assert "-h, --help" in out
 
 
-def test_help_documents_the_out_rules(capsys):
+@pytest.mark.parametrize("name", sorted(REPRODUCERS))
+def test_every_reproduce_command_has_out_resume_and_force(name, capsys):
     with pytest.raises(SystemExit):
-        cli.main(["reproduce", "table1", "--help"])
+        cli.main(["reproduce", name, "--help"])
     out = capsys.readouterr().out
-    assert "--resume" in out and "--force" in out and "--out" in out
+    assert "--resume" in out and "--force" in out and "--out OUT" in out
+    with pytest.raises(SystemExit) as e:  # --out is required: no run can write to an implicit place
+        cli.main(["reproduce", name])
+    assert e.value.code == 2
+    assert "the following arguments are required: --out" in capsys.readouterr().err
 
 
 def test_console_entry_point_runs_and_exits_zero():
