@@ -25,8 +25,10 @@ Where it is tight and where loose: the only inequality is wᵀx_s ≥ -‖x_s‖
 is *exact* when x_s = -t·w, t ≥ 0 (x_s anti-parallel to w, any b), and loose by
 Φ-argument (1/√ᾱ - 1)(wᵀx_s + ‖x_s‖)/σ_s otherwise — e.g. for x_s ⟂ w the slack is
 (1/√ᾱ - 1)‖x_s‖/σ_s. The Φ form itself needs g linear: for a nonlinear 1-Lipschitz g
-(such as the 2-D task's minimum over a rollout) it is a first-order approximation,
-valid as a bound for convex g (g(m + ε) ≥ g(m) + ∇gᵀε), not in general.
+(such as the 2-D task's minimum over a rollout) it is a first-order approximation. It
+remains a bound for convex g with ‖∇g(m)‖ = 1 at the centre m (e.g. the distance outside
+one convex obstacle), since then g(m + ε) ≥ g(m) + ∇g(m)ᵀε; not in general. The
+Lipschitz step g(m) ≥ g(x_s) - ‖m - x_s‖ holds for every 1-Lipschitz g.
 
 **Theorem 1.** With ∇J M_J-Lipschitz, every local minimiser x* of Ĵ(·, s) = J + b(·, s)
 in ‖x*‖ ≤ R and L_J = ‖∇J(0)‖ + M_J R (:func:`lipschitz_bound`), stationarity
