@@ -204,3 +204,34 @@ def test_task_is_feasible_and_start_is_clear(model):
     assert float(jnp.min(task.clearance(s, geo))) > 0.1
     assert np.linalg.norm(d.site("wrist").xpos - geo.target) > 0.4
     assert not bool(task.wrist_inside(s, geo)[0])
+    # A goal pose found by random search over the analytic g: the vehicle in front of the
+    # window, the arm stretched through it; 2.8 cm of clearance, so feasible but tight.
+    q = np.array([0.367, 0.13, -0.04, 0.995, 0.004, -0.042, 0.088, 3.167, 1.43, 2.712])
+    q[3:7] /= np.linalg.norm(q[3:7])
+    d.qpos[:] = q
+    mujoco.mj_forward(model, d)
+    s = jnp.asarray(d.sensordata[None], jnp.float64)
+    assert np.linalg.norm(d.site("wrist").xpos - geo.target) < 2e-3
+    assert bool(task.wrist_inside(s, geo)[0])
+    assert 0.02 < float(jnp.min(task.clearance(s, geo))) < 0.03
+
+
+def test_penetration_depth_points_to_the_way_out():
+    """A link through a thin plate: minus the distance to slide out past the nearest edge."""
+    half = jnp.array([0.01, 0.075, 0.05])
+    for y0, expected in ((0.05, -0.025), (0.02, -0.05), (0.0, -0.05)):
+        a = jnp.array([-0.2, y0, 0.0])
+        b = jnp.array([0.2, y0, 0.0])
+        assert float(geometry.segment_box_distance(a, b, half)) == pytest.approx(expected, abs=1e-6)
+    # Deeper along y is more negative until the z extent (0.05) is the shorter way out.
+    ys = np.linspace(0.074, 0.0, 20)
+    vals = [
+        float(geometry.segment_box_distance(jnp.array([-0.2, y, 0.0]), jnp.array([0.2, y, 0.0]), half))
+        for y in ys
+    ]
+    assert np.all(np.diff(vals) <= 1e-7)
+    # Continuous at contact: just outside and just inside are both near 0.
+    out = float(
+        geometry.segment_box_distance(jnp.array([-0.2, 0.0751, 0.0]), jnp.array([0.2, 0.0751, 0.0]), half)
+    )
+    assert 0 < out < 2e-4

@@ -49,7 +49,7 @@ from ebmbd.problems import Evaluation  # noqa: E402
 MODEL_PATH = Path(__file__).with_name("uvms.xml")
 NUM_THRUSTERS = 8
 ACTION_DIM = 11
-ARM_START = (np.pi, 0.6, 0.4)  # E, D, C at x_0: arm folded under the hull
+ARM_START = (np.pi, 1.0, 1.6)  # E, D, C at x_0: arm half folded under the hull
 THRUST_SCALE = 20.0  # N per unit of y
 JOINT_SCALE = 0.5  # rad/s per unit of y
 CONTROL_WEIGHTS = (0.01,) * NUM_THRUSTERS + (0.1,) * 3  # Λ's diagonal

@@ -11,9 +11,10 @@ distance between a line segment and an axis-aligned box, computed exactly.
   the 8 corner-to-hull distances of the obstacle (moved into the hull frame).
 
 Exterior distances are exact (up to float32 rounding). Inside contact the value
-is negative and measures penetration (the most negative box SDF among the
-candidate points), which is what the emerging barrier needs; it is not the
-exact penetration depth.
+is minus the penetration depth of the segment (the smallest translation that
+separates it, by separating axes), so it keeps decreasing as a link goes deeper
+and points the way out, which the emerging barrier needs. For the hull the
+inside value is the most negative corner or edge SDF (a penetration measure).
 """
 
 from __future__ import annotations
@@ -50,8 +51,7 @@ def segment_box_distance(a: jnp.ndarray, b: jnp.ndarray, half: jnp.ndarray) -> j
     and R the smallest where f' >= 0 (0 and 1 count as knots), the minimiser lies
     in [L, R] and no knot lies strictly inside, so the active faces are fixed there
     and the minimiser is closed form. No sorting is needed. For a segment that
-    enters the box, the box SDF at the middle of its inside part is also taken,
-    which makes the value negative (a penetration measure).
+    enters the box the value is minus the penetration depth (separating axes).
     """
     a, b, half = jnp.broadcast_arrays(a, b, half)
     return _segment_box_soa(
@@ -107,7 +107,22 @@ def _segment_box_soa(a: list, b: list, h: list) -> jnp.ndarray:
         )
         return out + jnp.minimum(jnp.maximum(jnp.maximum(q[0], q[1]), q[2]), 0.0)
 
-    return jnp.minimum(sdf(t), sdf(inner))
+    outside = jnp.minimum(sdf(t), sdf(inner))
+    # Inside contact: minus the penetration depth, the smallest overlap over the separating axes
+    # of a segment and a box (the 3 face normals and the 3 cross products d x e_k). It tells
+    # how far the segment must move to get out (for an arm link through a wall next to the
+    # window: the distance to the window's edge), so it grows smoothly with the penetration.
+    depth = [jnp.minimum(jnp.maximum(a[i], b[i]) + h[i], h[i] - jnp.minimum(a[i], b[i])) for i in range(3)]
+    for axis in ((0.0, d[2], -d[1]), (-d[2], 0.0, d[0]), (d[1], -d[0], 0.0)):
+        norm = jnp.sqrt(sum(jnp.square(c) for c in axis if not isinstance(c, float)))
+        ok = norm > 1e-9
+        radius = sum(h[i] * jnp.abs(axis[i]) for i in range(3) if not isinstance(axis[i], float))
+        proj = sum(a[i] * axis[i] for i in range(3) if not isinstance(axis[i], float))
+        depth.append(jnp.where(ok, (radius - jnp.abs(proj)) / jnp.where(ok, norm, 1.0), jnp.inf))
+    penetration = jnp.minimum(jnp.minimum(depth[0], depth[1]), depth[2])
+    for extra in depth[3:]:
+        penetration = jnp.minimum(penetration, extra)
+    return jnp.where(outside > 0, outside, -jnp.maximum(penetration, 0.0))
 
 
 def capsule_box_distance(

@@ -1,0 +1,91 @@
+"""UVMS rollout throughput: raw rollouts vs the EB-MBD solver, in one process.
+
+Prints, for the native backend:
+* raw ``mujoco.rollout`` steps/s (the persistent thread pool, ``num_samples``
+  rollouts of ``horizon + 1`` steps, repeated ``num_steps`` times);
+* the solver's steps/s for one EB-MBD solve at the same budget (same number of
+  simulated steps: ``num_samples x num_steps x (horizon + 1)``);
+* their ratio, solver time / raw rollout time (1.0 means no overhead);
+and, with ``--mjx``, MJX steps/s on this machine at a small batch.
+
+Usage::
+
+    python benchmarks/uvms_rollout.py                  # Table II budget of ebmbd.envs.uvms.methods()
+    python benchmarks/uvms_rollout.py --samples 700 --steps 120   # the paper's budget
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import time
+
+import jax
+import numpy as np
+
+import ebmbd
+from ebmbd.envs import uvms
+
+
+def raw_rollouts(problem, num_samples: int, repeats: int, seed: int = 0) -> float:
+    """Seconds for ``repeats`` raw batch rollouts of ``num_samples`` random control sequences."""
+    rng = np.random.default_rng(seed)
+    y = rng.normal(size=(num_samples, problem.horizon, 11)).astype(np.float32)
+    u = np.asarray(problem.actions(y), dtype=np.float64)
+    problem.backend.rollout_numpy(u)  # warm up the buffers
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        problem.backend.rollout_numpy(u)
+    return time.perf_counter() - t0
+
+
+def main() -> None:
+    default = uvms.methods()["eb-mbd"]
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--samples", type=int, default=default.num_samples)
+    p.add_argument("--steps", type=int, default=default.num_steps)
+    p.add_argument("--horizon", type=int, default=100)
+    p.add_argument("--nthread", type=int, default=os.cpu_count())
+    p.add_argument("--mjx", action="store_true", help="also time MJX at 8 samples x horizon 20")
+    a = p.parse_args()
+
+    problem = uvms.problem(horizon=a.horizon, nthread=a.nthread)
+    method = dataclasses.replace(default, num_samples=a.samples, num_steps=a.steps)
+    steps = a.samples * a.steps * (a.horizon + 1)
+    print(f"machine: {os.cpu_count()} cores, jax {jax.__version__}, nthread {a.nthread}")
+    print(
+        f"budget: {a.samples} samples x {a.steps} diffusion steps x horizon {a.horizon} = {steps / 1e6:.2f} M steps"
+    )
+
+    raw_s = raw_rollouts(problem, a.samples, a.steps)
+    print(f"raw mujoco.rollout : {raw_s:7.2f} s  {steps / raw_s / 1e6:.3f} M steps/s")
+
+    res = ebmbd.solve(problem, method, seed=0)  # compiles once, then runs
+    res = ebmbd.solve(problem, method, seed=1)
+    solve_s = float(res.runtime_s)
+    print(
+        f"EB-MBD solve       : {solve_s:7.2f} s  {steps / solve_s / 1e6:.3f} M steps/s (compile {res.compile_s:.1f} s)"
+    )
+    print(f"ratio solve / raw  : {solve_s / raw_s:.2f}")
+
+    if a.mjx:
+        small = uvms.problem(backend="mjx", horizon=20)
+        y = jax.numpy.zeros((8, 20, 11))
+        fn = jax.jit(small.backend.rollout)
+        jax.block_until_ready(fn(y))
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(y))
+        mjx_s = time.perf_counter() - t0
+        native = uvms.problem(horizon=20)
+        t0 = time.perf_counter()
+        native.backend.rollout_numpy(np.zeros((8, 20, 11)))
+        nat_s = time.perf_counter() - t0
+        n = 8 * 21
+        print(
+            f"MJX (CPU, 8 x 21)  : {n / mjx_s / 1e6:.4f} M steps/s; native same batch {n / nat_s / 1e6:.4f} M steps/s"
+        )
+
+
+if __name__ == "__main__":
+    main()
