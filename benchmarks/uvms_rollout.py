@@ -55,7 +55,8 @@ def main() -> None:
     steps = a.samples * a.steps * (a.horizon + 1)
     print(f"machine: {os.cpu_count()} cores, jax {jax.__version__}, nthread {a.nthread}")
     print(
-        f"budget: {a.samples} samples x {a.steps} diffusion steps x horizon {a.horizon} = {steps / 1e6:.2f} M steps"
+        f"budget: {a.samples} samples x {a.steps} diffusion steps x horizon {a.horizon}"
+        f" = {steps / 1e6:.2f} M steps"
     )
 
     raw_s = raw_rollouts(problem, a.samples, a.steps)
@@ -65,7 +66,8 @@ def main() -> None:
     res = ebmbd.solve(problem, method, seed=1)
     solve_s = float(res.runtime_s)
     print(
-        f"EB-MBD solve       : {solve_s:7.2f} s  {steps / solve_s / 1e6:.3f} M steps/s (compile {res.compile_s:.1f} s)"
+        f"EB-MBD solve       : {solve_s:7.2f} s  {steps / solve_s / 1e6:.3f} M steps/s"
+        f" (compile {res.compile_s:.1f} s)"
     )
     print(f"ratio solve / raw  : {solve_s / raw_s:.2f}")
 
@@ -83,7 +85,8 @@ def main() -> None:
         nat_s = time.perf_counter() - t0
         n = 8 * 21
         print(
-            f"MJX (CPU, 8 x 21)  : {n / mjx_s / 1e6:.4f} M steps/s; native same batch {n / nat_s / 1e6:.4f} M steps/s"
+            f"MJX (CPU, 8 x 21)  : {n / mjx_s / 1e6:.4f} M steps/s;"
+            f" native, same batch: {n / nat_s / 1e6:.4f} M steps/s"
         )
 
 

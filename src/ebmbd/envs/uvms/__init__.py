@@ -125,7 +125,7 @@ class UVMSProblem:
 
     def outputs(self, decision: jnp.ndarray) -> dict[str, jnp.ndarray]:
         """``actions`` (H, 11), ``states`` qpos (H+1, 10), ``wrist`` (H+1, 3), ``clearance`` (H+1,),
-        ``success``, ``final_inside`` (wrist in the box at x_H) and ``final_distance`` (‖ξ_w - r_t‖ at x_H)."""
+        ``success``, ``final_inside`` (wrist in the box at x_H), ``final_distance`` ‖ξ_w - r_t‖ at x_H."""
         u = self.actions(decision)
         sens, qpos = self.backend.rollout(u[None])
         sens, qpos = sens[0], qpos[0]
