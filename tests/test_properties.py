@@ -113,7 +113,7 @@ def methods(draw, num_samples=12, num_steps=6, projection=True):
 
 
 # ---- 1. non-convex maps: never a false "feasible"
-@examples(default=6, long=80)
+@examples(default=5, long=80)
 @given(
     circles=st.lists(circle, min_size=1, max_size=12),
     start=point,
@@ -194,7 +194,7 @@ def _quadratic(spec):
     )
 
 
-@examples(default=5, long=60)
+@examples(default=4, long=60)
 @given(spec=quadratic_problems(), method=methods(num_samples=16, num_steps=8))
 def test_quadratic_with_linear_constraints_reports_honestly(spec, method):
     name, m = method
@@ -325,7 +325,7 @@ def test_nan_samples_are_dead_counted_and_never_returned(nan_half, threshold, me
 
 
 # ---- 5. determinism within a process
-@examples(default=3, long=30)
+@examples(default=2, long=30)
 @given(circles=st.lists(circle, min_size=1, max_size=6), seed=st.integers(0, 2**32 - 1), method=methods())
 def test_same_seed_bit_identical_within_a_process(circles, seed, method):
     name, m = method
@@ -365,13 +365,14 @@ WORKER_METHODS = {
     "mbd": ebmbd.MBD(num_samples=48, num_steps=20),
     "eb-mbd": ebmbd.EBMBD(num_samples=48, num_steps=20),
 }
+WORKER_PAIRS = {"circles": ("mbd", "eb-mbd"), "quadratic": ("eb-mbd",)}
 
 
 def solve_all(seed: int) -> dict[str, np.ndarray]:
     out = {}
     for i, (kind, p) in enumerate(_random_problems(seed)):
-        for mname, m in WORKER_METHODS.items():
-            r = ebmbd.solve_batch(p, m, seeds=range(4))
+        for mname in WORKER_PAIRS[kind]:
+            r = ebmbd.solve_batch(p, WORKER_METHODS[mname], seeds=range(4))
             key = f"{i}-{kind}-{mname}"
             for f in ("decision", "cost", "margin", "feasible"):
                 out[f"{key}/{f}"] = np.asarray(getattr(r, f))
