@@ -123,17 +123,6 @@ def test_solves_a_vector_constrained_problem(aggregation):
     assert np.all(off[:, k_close:] == 0.0)
 
 
-def test_2d_task_small_budget_runs_and_reports_consistently():
-    from ebmbd.envs import obstacles2d
-
-    p = obstacles2d.problem(horizon=30, target=(2.0, 1.0))
-    m = ebmbd.EBMBD(num_samples=64, num_steps=30, temperature=0.01, barrier=AdaptiveBarrier())
-    res = ebmbd.solve_batch(p, m, seeds=range(4))
-    ev = p.evaluate(jnp.asarray(res.decision))
-    np.testing.assert_allclose(res.cost, ev.cost, rtol=1e-5)
-    assert np.array_equal(res.feasible, np.asarray(ev.constraints.min(axis=1) >= 0))
-
-
 @pytest.mark.slow
 def test_2d_task_radius_08_all_feasible_over_20_seeds():
     from ebmbd.envs import obstacles2d

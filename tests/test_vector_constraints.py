@@ -43,25 +43,42 @@ def test_vector_option_rejects_non_bool():
         obstacles2d.problem(vector_constraint="yes")
 
 
-@pytest.mark.parametrize("barrier", [ebmbd.EmergingBarrier, ebmbd.AdaptiveBarrier])
-def test_sum_aggregation_solves_the_vector_2d_task(barrier):
-    p = obstacles2d.problem(horizon=25, target=(1.5, 0.5), vector_constraint=True)
-    m = ebmbd.EBMBD(num_samples=64, num_steps=25, temperature=0.01, barrier=barrier(aggregation="sum"))
-    res = ebmbd.solve_batch(p, m, seeds=range(3))
+@pytest.mark.parametrize("aggregation", ["min", "sum"])
+def test_adaptive_barrier_solves_the_vector_2d_task(aggregation):
+    p = obstacles2d.problem(horizon=15, target=(1.0, 0.0), vector_constraint=True)
+    m = ebmbd.EBMBD(
+        num_samples=32, num_steps=15, temperature=0.01, barrier=ebmbd.AdaptiveBarrier(aggregation=aggregation)
+    )
+    res = ebmbd.solve_batch(p, m, seeds=range(2))
     ev = p.evaluate(jnp.asarray(res.decision))
     np.testing.assert_allclose(res.margin, np.asarray(ev.constraints).min(axis=1), atol=1e-6)
     assert np.array_equal(res.feasible, np.asarray(ev.constraints).min(axis=1) >= 0)
-    assert np.all(np.isfinite(res.cost))
+    np.testing.assert_allclose(res.cost, np.asarray(ev.cost), rtol=1e-5)
+    assert np.all(res.history.offset[:, -1] == 0.0)
 
 
 def test_min_aggregation_on_vector_equals_scalar_problem():
     """Same seeds, same method: the min barrier sees identical numbers on both forms."""
-    kw = dict(horizon=25, target=(1.5, 0.5))
+    centres = jnp.asarray([[1.0, 0.0], [0.0, 1.2], [1.5, 1.5]])
+
+    def dists(x):
+        return jnp.linalg.norm(x[None] - centres, axis=1) - 0.5
+
+    cost = lambda x: 100.0 * jnp.sum((x - 1.0) ** 2)  # noqa: E731
+    vec = ebmbd.Problem(cost=cost, constraint=dists, dim=2)
+    sca = ebmbd.Problem(cost=cost, constraint=lambda x: jnp.min(dists(x)), dim=2)
     m = ebmbd.EBMBD(num_samples=64, num_steps=25, temperature=0.01, barrier=ebmbd.AdaptiveBarrier())
-    a = ebmbd.solve_batch(obstacles2d.problem(**kw), m, seeds=range(3))
-    b = ebmbd.solve_batch(obstacles2d.problem(**kw, vector_constraint=True), m, seeds=range(3))
-    np.testing.assert_allclose(a.cost, b.cost, rtol=1e-4)
-    assert np.array_equal(a.feasible, b.feasible)
+    a, b = ebmbd.solve_batch(sca, m, seeds=range(4)), ebmbd.solve_batch(vec, m, seeds=range(4))
+    np.testing.assert_allclose(a.x, b.x, atol=1e-6)
+    assert np.all(a.feasible) and np.array_equal(a.feasible, b.feasible)
+    s = ebmbd.solve_batch(
+        vec,
+        ebmbd.EBMBD(
+            num_samples=64, num_steps=25, temperature=0.01, barrier=ebmbd.AdaptiveBarrier(aggregation="sum")
+        ),
+        seeds=range(4),
+    )
+    assert np.all(s.feasible)
 
 
 def test_random_field_vector_constraint():
