@@ -205,6 +205,7 @@ def summarise(out: Path, plan: dict[tuple[str, str], list[int]]) -> dict:
         cost = [common.to_float(r["cost"]) for r in recs]
         feas = [r["feasible"] for r in recs]
         fc = [c for c, f in zip(cost, feas, strict=True) if f]
+        runtimes = [r["runtime_s"] for r in recs]
         row = {
             "n": len(recs),
             "mean_cost": common.mean_ci(cost)[0],
@@ -213,8 +214,9 @@ def summarise(out: Path, plan: dict[tuple[str, str], list[int]]) -> dict:
             "feasible_pct": _pct_ci(feas)[0],
             "feasible_pct_ci95": _pct_ci(feas)[1],
             "margin_median": float(np.median([common.to_float(r["margin"]) for r in recs])),
-            "runtime_s": common.mean_ci([r["runtime_s"] for r in recs])[0],
-            "runtime_s_ci95": common.mean_ci([r["runtime_s"] for r in recs])[1],
+            "runtime_s": common.mean_ci(runtimes)[0],
+            # batched solves record the batch's time per seed: with one batch there is no spread
+            "runtime_s_ci95": common.mean_ci(runtimes)[1] if len(set(runtimes)) > 1 else math.nan,
         }
         if all("success" in r for r in recs):
             row["success_pct"], row["success_pct_ci95"] = _pct_ci([r["success"] for r in recs])
