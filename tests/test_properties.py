@@ -322,6 +322,24 @@ def test_nan_samples_are_dead_counted_and_never_returned(nan_half, threshold, me
         assert np.isfinite(res.cost) and not np.isnan(res.margin)
     if returned_nan:
         assert not res.feasible and "infeasible" in res.message
+        assert "the returned decision itself evaluates to NaN" in res.message
+    else:
+        assert "the returned decision itself evaluates to NaN" not in res.message
+
+
+def test_nan_everywhere_still_returns_with_an_honest_status():
+    """Inputs that force NaN: the solve returns, infeasible, finite decision, and says why."""
+    p = ebmbd.Problem(cost=lambda x: jnp.sum(x) * jnp.nan, constraint=lambda x: x[0], dim=2)
+    for m in (ebmbd.MBD(num_samples=8, num_steps=12), ebmbd.EBMBD(num_samples=8, num_steps=12)):
+        res = ebmbd.solve(p, m, seed=0)
+        assert not res.feasible and res.status == 2
+        assert res.nan_count == 8 * 12 and res.dead_steps == 12
+        assert np.all(res.history.nan_fraction == 1) and np.all(res.history.alive_fraction == 0)
+        assert np.all(np.isfinite(res.x))
+        assert res.cost == np.inf and res.margin == -np.inf  # not NaN: NaN rows are dead rows
+        assert "96 sample evaluations were NaN" in res.message
+        assert "every sample was dead in 12 of 12 steps" in res.message
+        assert "the returned decision itself evaluates to NaN" in res.message
 
 
 # ---- 5. determinism within a process

@@ -111,7 +111,7 @@ def run(problem, method: Method, key, diagnostics: bool = False):
     (state, _, best_cost, best_x), hist = jax.lax.scan(body, init, jnp.arange(num_steps))
 
     final = method.iterate(state)
-    ev, _ = sanitize(problem.evaluate(jnp.stack([final, best_x])))
+    ev, final_nan = sanitize(problem.evaluate(jnp.stack([final, best_x])))
     margins = aggregate_margin(ev.constraints)
     iterate_feasible = (margins[0] >= 0) & jnp.isfinite(ev.cost[0])
     use_best = ~iterate_feasible & jnp.isfinite(best_cost)
@@ -133,6 +133,7 @@ def run(problem, method: Method, key, diagnostics: bool = False):
         "status": status,
         "nan_count": jnp.sum(hist.pop("nan_count")),
         "dead_steps": jnp.sum(hist["alive_fraction"] == 0),
+        "decision_nan": final_nan[pick],
         "history": hist,
         "outputs": problem.outputs(decision),
     }
@@ -221,11 +222,15 @@ def _seed_int(seed) -> int:
     return int(seed)
 
 
-def _message(status: int, margin: float, nan_count: int, dead_steps: int, num_steps: int) -> str:
+def _message(
+    status: int, margin: float, nan_count: int, dead_steps: int, num_steps: int, decision_nan: bool = False
+) -> str:
     text = STATUS_TEXT[int(status)]
     if status == STATUS_INFEASIBLE:
         text += f"; returned the final iterate with margin {margin:.4g}"
     notes = []
+    if decision_nan:
+        notes.append("the returned decision itself evaluates to NaN, reported as cost inf and margin -inf")
     if nan_count:
         notes.append(f"{nan_count} sample evaluations were NaN and were treated as dead")
     if dead_steps:
@@ -246,12 +251,12 @@ def _to_result(out, seeds, runtime, compile_s, num_steps, batch: bool) -> SolveR
     named = {k: outputs.pop(k, None) for k in ("actions", "states", "x")}
     status = out["status"]
     if batch:
-        message = [
-            _message(s, m, n, d, num_steps)
-            for s, m, n, d in zip(status, out["margin"], out["nan_count"], out["dead_steps"], strict=True)
-        ]
+        cols = (status, out["margin"], out["nan_count"], out["dead_steps"], out["decision_nan"])
+        message = [_message(s, m, n, d, num_steps, bool(dn)) for s, m, n, d, dn in zip(*cols, strict=True)]
     else:
-        message = _message(status, out["margin"], out["nan_count"], out["dead_steps"], num_steps)
+        message = _message(
+            status, out["margin"], out["nan_count"], out["dead_steps"], num_steps, bool(out["decision_nan"])
+        )
     return SolveResult(
         decision=out["decision"],
         cost=out["cost"],
