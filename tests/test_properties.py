@@ -137,6 +137,27 @@ def test_feasible_is_honest_on_random_circle_fields(circles, start, target, hori
         assert ("infeasible" in r.message) == (not r.feasible), what
 
 
+@examples(default=3, long=30)
+@given(
+    circles=st.lists(circle, min_size=1, max_size=8),
+    start=point,
+    target=point,
+    horizon=st.integers(2, 8),
+    dynamics=st.sampled_from(["exact", "single_integrator"]),
+)
+def test_direct_nlp_feasible_is_honest_on_random_circle_fields(circles, start, target, horizon, dynamics):
+    """The other public solver, ``solve_direct`` (IPOPT), on the same random non-convex maps."""
+    pytest.importorskip("casadi")
+    p = obstacles2d.problem(circles=circles, start=start, target=target, horizon=horizon)
+    r = ebmbd.solve_direct(p, ebmbd.DirectNLP(dynamics=dynamics, max_iter=30, max_cpu_time=5.0), seed=0)
+    if not np.all(np.isfinite(r.decision)):
+        assert not r.feasible
+        return
+    u, xs, cost, g = np_obstacles(r.decision, circles, start, target)
+    assert_honest(r.feasible, r.margin, r.cost, g, cost, scale=1.0 + abs(cost), what=f"direct-nlp {dynamics}")
+    np.testing.assert_allclose(r.states, xs, atol=TOL)
+
+
 def test_the_attack_map_really_makes_the_mean_infeasible():
     """Minimise ‖x‖² on a map of circles with one centred on the optimum's pull.
 
