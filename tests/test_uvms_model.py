@@ -205,8 +205,8 @@ def test_task_is_feasible_and_start_is_clear(model):
     assert np.linalg.norm(d.site("wrist").xpos - geo.target) > 0.4
     assert not bool(task.wrist_inside(s, geo)[0])
     # A goal pose found by random search over the analytic g: the vehicle in front of the
-    # window, the arm stretched through it; 2.8 cm of clearance, so feasible but tight.
-    q = np.array([0.367, 0.13, -0.04, 0.995, 0.004, -0.042, 0.088, 3.167, 1.43, 2.712])
+    # window, the arm stretched through it; 2.7 cm of clearance, so feasible but tight.
+    q = np.array([0.327, 0.13, -0.04, 0.995, 0.004, -0.042, 0.088, 3.167, 1.43, 2.712])
     q[3:7] /= np.linalg.norm(q[3:7])
     d.qpos[:] = q
     mujoco.mj_forward(model, d)

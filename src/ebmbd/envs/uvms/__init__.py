@@ -186,14 +186,20 @@ def problem(
 
 
 def methods() -> dict:
-    """The configured methods of Table II: ``{"mbd": MBD(...), "eb-mbd": EBMBD(...)}``."""
+    """The configured methods of Table II: ``{"mbd": MBD(...), "eb-mbd": EBMBD(...)}``.
+
+    Budget: 128 samples x 60 steps x horizon 100 (0.78 M simulated steps a solve, a
+    tenth of the paper's 700 x 120 x 100), so that 2 x 50 solves fit in about an hour
+    on a 2-core CPU. Temperature λ = 2 (costs are in the hundreds and not normalised).
+    Barrier: c_max = 0.3 m, κ = 1 (linear emergence), μ = 20.
+    """
     from ebmbd.barriers import EmergingBarrier
     from ebmbd.methods import EBMBD, MBD
 
-    common = dict(num_samples=256, num_steps=100, temperature=1.0)
+    common = dict(num_samples=128, num_steps=60, temperature=2.0)
     return {
         "mbd": MBD(**common),
-        "eb-mbd": EBMBD(**common, barrier=EmergingBarrier(c_max=0.3, kappa=0.5, mu=1.0)),
+        "eb-mbd": EBMBD(**common, barrier=EmergingBarrier(c_max=0.3, kappa=1.0, mu=20.0)),
     }
 
 

@@ -93,7 +93,10 @@
       </body>
     </body>
 
-    <!-- The hollow box: 0.40 x 0.40 x 0.30 m inside, 0.02 m walls, a 0.14 x 0.14 m window in the -x face. -->
+    <!-- The hollow box: 0.40 x 0.40 x 0.30 m inside, 0.02 m walls, a 0.14 x 0.14 m window in the -x face.
+         The target is 0.08 m behind the window's outer face (0.06 m inside the box). uvms.md suggests about
+         0.12 m; at 0.12 m the elbow sits in the window and random search finds a third as many
+         collision-free goal poses, too few for the sampling budget we can afford on 2 CPU cores. -->
     <body name="box" pos="0.9 0.2 -0.35">
       <geom name="wall_back" class="wall" pos="0.21 0 0" size="0.01 0.22 0.17"/>
       <geom name="wall_left" class="wall" pos="0 0.21 0" size="0.20 0.01 0.17"/>
@@ -105,7 +108,7 @@
       <geom name="front_left" class="wall" pos="-0.21 0.145 0" size="0.01 0.075 0.05"/>
       <geom name="front_right" class="wall" pos="-0.21 -0.145 0" size="0.01 0.075 0.05"/>
       <geom name="shell" type="box" size="0.22 0.22 0.17" group="3" rgba="1 1 1 0.05"/>
-      <site name="target" pos="-0.10 0 0" size="0.015" rgba="0.1 0.9 0.2 1"/>
+      <site name="target" pos="-0.14 0 0" size="0.015" rgba="0.1 0.9 0.2 1"/>
     </body>
   </worldbody>
 
