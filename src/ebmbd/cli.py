@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import signal
 import sys
 from pathlib import Path
@@ -90,7 +91,8 @@ def _solve(args) -> int:
         method = dataclasses.replace(method, **overrides)
     res = ebmbd.solve(problem, method, seed=args.seed)
     print(
-        f"cost {res.cost:.4f}  margin {res.margin:.4f}  feasible {bool(res.feasible)}  runtime {res.runtime_s:.3f} s"
+        f"cost {res.cost:.4f}  margin {res.margin:.4f}  feasible {bool(res.feasible)}  "
+        f"runtime {res.runtime_s:.3f} s"
     )
     print(res.message)
     if args.plot:
@@ -191,7 +193,11 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except _Terminated:
         print("ebmbd: terminated; finished trajectories are saved, rerun with --resume", file=sys.stderr)
-        return 143
+        sys.stderr.flush()
+        sys.stdout.flush()
+        # Exit now: a normal interpreter exit would wait for XLA computations still running
+        # on other threads (minutes for a projection batch). Pending writes already cleaned up.
+        os._exit(143)
     except Exception as e:  # noqa: BLE001 - the CLI reports every failure in one line
         print(f"ebmbd: failed: {type(e).__name__}: {e}", file=sys.stderr)
         return 1
