@@ -160,6 +160,7 @@ def test_solve_batch_native_short_horizon():
     np.testing.assert_allclose(single.cost, res.cost[1], rtol=1e-5)
 
 
+@pytest.mark.slow  # two MJX compilations of the whole solver: about a minute on 2 cores
 def test_solve_mjx_short_horizon_matches_native():
     """The unchanged algorithm on the MJX backend gives the native backend's answer (tiny sizes)."""
     method = ebmbd.MBD(num_samples=4, num_steps=2, temperature=1.0)
