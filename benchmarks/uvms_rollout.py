@@ -62,12 +62,12 @@ def main() -> None:
     raw_s = raw_rollouts(problem, a.samples, a.steps)
     print(f"raw mujoco.rollout : {raw_s:7.2f} s  {steps / raw_s / 1e6:.3f} M steps/s")
 
-    res = ebmbd.solve(problem, method, seed=0)  # compiles once, then runs
+    first = ebmbd.solve(problem, method, seed=0)  # compiles once, then runs
     res = ebmbd.solve(problem, method, seed=1)
     solve_s = float(res.runtime_s)
     print(
         f"EB-MBD solve       : {solve_s:7.2f} s  {steps / solve_s / 1e6:.3f} M steps/s"
-        f" (compile {res.compile_s:.1f} s)"
+        f" (compile {first.compile_s:.1f} s, once)"
     )
     print(f"ratio solve / raw  : {solve_s / raw_s:.2f}")
 

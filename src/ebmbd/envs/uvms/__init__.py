@@ -1,7 +1,8 @@
 """The paper's UVMS task (§V-C, Table II): a BlueROV2 Heavy with a Reach Alpha 5 arm, on MuJoCo.
 
 The wrist must reach a target inside a hollow box through a 0.14 x 0.14 m
-window without touching the box. The model, ``uvms.xml``, is built from
+window without touching the box; the target is 0.08 m behind the window's
+outer face (see the comment in ``uvms.xml``). The model, ``uvms.xml``, is built from
 published figures (``shared/reference/uvms.md``); see its header comment.
 
 * State: the vehicle pose (free joint) and the arm joints E, D, C; ``states``
