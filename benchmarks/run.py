@@ -10,9 +10,9 @@ Prints a table and writes JSON with:
   (loop and Python overhead), each timed as its own jitted function;
 * FLOPs per trajectory from XLA's cost analysis against this machine's peak,
   and both cores' utilisation (process CPU time / (wall time x cores));
-* UVMS (if the task is installed): time per solve at the Table II budget on
-  the native backend, raw ``mujoco.rollout`` steps/s on the same model and
-  their ratio, from ``benchmarks/uvms_rollout.py``.
+* UVMS: the report of ``benchmarks/uvms_rollout.py``: raw ``mujoco.rollout``
+  steps/s on the UVMS model, the solver's steps/s at the Table II budget of
+  ``envs.uvms.methods()``, and their ratio.
 """
 
 from __future__ import annotations
@@ -110,23 +110,18 @@ def profile_step(out: dict) -> None:
         gain = jnp.where(sq > 0, info["step_size"] * jax.nn.sigmoid(0.1 * norm) / norm, 0.0)
         return jnp.cumsum(gain[..., None] * u, axis=1)
 
-    circles = jnp.asarray(info["circles"], jnp.float32)
-
-    def distance(p):
-        d2 = (p[..., 0, None] - circles[:, 0]) ** 2 + (p[..., 1, None] - circles[:, 1]) ** 2
-        return jnp.sqrt(jnp.min(d2, axis=1)) - circles[:, 2]
-
     def weighting(y, cost, cons):
         b = barrier_cost(cons, 0.1, 1.0).reshape(SEEDS, -1)
         j = cost.reshape(SEEDS, -1) + b
         w = jax.vmap(masked_softmax)(-jnp.where(jnp.isfinite(j), j, 0) / 0.01, jnp.isfinite(j))
         return jnp.einsum("sn,snhm->shm", w, y.reshape(SEEDS, -1, 70, 2))
 
-    paths = jax.jit(rollout)(y)
+    t_eval = _best(jax.jit(problem.evaluate), y)
+    t_roll = _best(jax.jit(rollout), y)
     parts = {
         "sampling (RNG)": _best(jax.jit(rng), key),
-        "rollout": _best(jax.jit(rollout), y),
-        "constraint distance": _best(jax.jit(distance), paths),
+        "rollout (prefix-sum dynamics)": t_roll,
+        "cost and constraint distance (rest of evaluate)": max(t_eval - t_roll, 0.0),
         "softmax and weighting": _best(jax.jit(weighting), y, ev.cost, ev.constraints),
     }
     full = jax.jit(jax.vmap(partial(run, problem, method)))
@@ -135,9 +130,18 @@ def profile_step(out: dict) -> None:
     per_step = _best(compiled, keys, repeats=2) / method.num_steps
     parts["loop, cost terms and overhead (remainder)"] = max(per_step - sum(parts.values()), 0.0)
     out["profile_one_step_single_device_s"] = {"total": per_step, **parts}
-    cost = compiled.cost_analysis()
-    cost = cost[0] if isinstance(cost, list | tuple) else cost
-    flops = float(cost.get("flops", float("nan"))) / SEEDS
+    # XLA's cost analysis counts a loop body once, so count one reverse step of the whole
+    # batch (sample, evaluate, update) and scale by the number of steps.
+    shape = problem.decision_shape
+
+    def one_step(key):
+        state = method.init(shape, key)
+        samples = method.sample(state, 0, key, shape)
+        return method.update(state, 0, samples, problem.evaluate(samples), problem).x
+
+    step_cost = jax.jit(jax.vmap(one_step)).lower(keys).compile().cost_analysis()
+    step_cost = step_cost[0] if isinstance(step_cost, list | tuple) else step_cost
+    flops = float(step_cost.get("flops", float("nan"))) * method.num_steps / SEEDS
     peak, how = cpu_peak_gflops()
     t = out["table1"]["exact circles"]["s_per_traj"]
     out["flops"] = {
@@ -150,13 +154,13 @@ def profile_step(out: dict) -> None:
 
 
 def bench_uvms(out: dict) -> None:
-    sys.path.insert(0, str(Path(__file__).parent))
-    try:
-        import uvms_rollout
-    except ImportError as e:
-        out["uvms"] = {"skipped": f"UVMS benchmark unavailable: {e}"}
-        return
-    out["uvms"] = uvms_rollout.measure()
+    """Runs ``benchmarks/uvms_rollout.py`` (native backend at the Table II budget) and keeps its report."""
+    import subprocess
+
+    script = Path(__file__).parent / "uvms_rollout.py"
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.strip()]
+    out["uvms"] = {"returncode": proc.returncode, "report": lines or proc.stderr.splitlines()[-5:]}
 
 
 def main() -> None:
@@ -196,7 +200,8 @@ def main() -> None:
         f"{100 * f['fraction_of_peak']:.1f} %"
     )
     if "uvms" in out:
-        print("\nUVMS:", json.dumps(out["uvms"], indent=1))
+        print("\nUVMS (benchmarks/uvms_rollout.py):")
+        print("\n".join("  " + ln for ln in out["uvms"]["report"]))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1))
     print(f"\nwrote {args.out}")

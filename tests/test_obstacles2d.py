@@ -145,3 +145,19 @@ def test_sdf_grid_rejects_bad_resolution():
         obstacles2d.problem(sdf_resolution=0.0)
     with pytest.raises(ValueError, match="coarser"):
         obstacles2d.problem(sdf_resolution=1e-4)
+
+
+def test_lattice_detection_and_exact_nearest_circle_lookup():
+    assert obstacles2d.lattice_of(obstacles2d.grid_circles(0.8)) == ((-6.0, 2.0, 8), (-6.0, 2.0, 6), 0.8)
+    odd = obstacles2d.grid_circles(0.8)
+    odd[3, 2] = 0.5
+    assert obstacles2d.lattice_of(odd) is None  # unequal radii
+    assert obstacles2d.lattice_of(odd[:-1]) is None  # incomplete grid
+    from ebmbd.problems import TrajectoryProblem
+
+    lattice = obstacles2d.problem(horizon=12)
+    assert lattice.info["lattice"] is not None
+    y = np.random.default_rng(4).normal(size=(512, 12, 2)).astype(np.float32) * 8  # wanders off the grid too
+    a, b = lattice.evaluate(y), TrajectoryProblem.evaluate(lattice, y)  # O(1) lookup vs all 48 circles
+    np.testing.assert_allclose(a.constraints, b.constraints, atol=1e-5)
+    np.testing.assert_allclose(a.cost, b.cost, rtol=1e-6)

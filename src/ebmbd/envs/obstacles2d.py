@@ -137,7 +137,10 @@ class CircleFieldProblem(TrajectoryProblem):
     x and y are separate (N, H) arrays, and the square root of each circle's
     distance is taken after the minimum over time (√ is monotone, so
     min_t √d²_t = √(min_t d²_t) holds exactly), which turns (N, H+1, M)
-    square roots into (N, M).
+    square roots into (N, M). On a lattice map (equal circles on an evenly spaced
+    full grid, like the paper's) the nearest circle of each state is found in O(1)
+    by rounding each coordinate, which is exact, so the cost does not grow with
+    the number of circles.
     """
 
     def evaluate(self, decisions: jnp.ndarray) -> Evaluation:
@@ -165,6 +168,15 @@ class CircleFieldProblem(TrajectoryProblem):
         grid = info.get("sdf_grid")
         if grid is not None:
             return Evaluation(cost, jnp.min(grid.lower_bound(px, py), axis=-1, keepdims=True))
+        lattice = info.get("lattice")
+        if lattice is not None and not info["vector_constraint"]:
+            # equal circles on a full rectangular lattice: the nearest centre is the rounded
+            # coordinate in each axis (the squared distance separates), so one distance per state.
+            (x_lo, dx, nx), (y_lo, dy, ny), radius = lattice
+            cx = x_lo + dx * jnp.clip(jnp.round((px - x_lo) / dx), 0, nx - 1)
+            cy = y_lo + dy * jnp.clip(jnp.round((py - y_lo) / dy), 0, ny - 1)
+            d2 = jnp.min((px - cx) ** 2 + (py - cy) ** 2, axis=-1, keepdims=True)
+            return Evaluation(cost, jnp.sqrt(d2) - radius)
         if circles.shape[0] <= 64:  # one fused reduction per circle beats an (N, H+1, M) temporary
             d2 = jnp.stack(
                 [jnp.min((px - cx) ** 2 + (py - cy) ** 2, axis=-1) for cx, cy in info["circles"][:, :2]],
@@ -176,6 +188,26 @@ class CircleFieldProblem(TrajectoryProblem):
         if info["vector_constraint"]:
             return Evaluation(cost, per_circle)
         return Evaluation(cost, jnp.min(per_circle, axis=-1, keepdims=True))
+
+
+def lattice_of(circles: np.ndarray):
+    """((x_lo, dx, nx), (y_lo, dy, ny), r) if ``circles`` are equal circles on a full, evenly
+    spaced rectangular lattice (like the paper's map), else None."""
+    if not np.all(circles[:, 2] == circles[0, 2]):
+        return None
+    axes = []
+    for col in (0, 1):
+        vals = np.unique(circles[:, col])
+        step = float(vals[1] - vals[0]) if vals.size > 1 else 1.0
+        if vals.size > 1 and not np.allclose(np.diff(vals), step, rtol=0, atol=1e-9):
+            return None
+        axes.append((float(vals[0]), step, int(vals.size)))
+    if (
+        axes[0][2] * axes[1][2] != circles.shape[0]
+        or len({tuple(c) for c in circles[:, :2]}) != circles.shape[0]
+    ):
+        return None
+    return axes[0], axes[1], float(circles[0, 2])
 
 
 def problem(
@@ -254,6 +286,7 @@ def problem(
             "step_size": float(step_size),
             "vector_constraint": bool(vector_constraint),
             "sdf_grid": grid,
+            "lattice": lattice_of(circles),
         },
     )
 
