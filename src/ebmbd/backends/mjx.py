@@ -23,7 +23,6 @@ class MJXBackend:
     """
 
     name = "mjx"
-    uses_host_callbacks = False
 
     def __init__(self, model: mujoco.MjModel, qpos0):
         from mujoco import mjx

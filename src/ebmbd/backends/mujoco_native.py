@@ -39,7 +39,6 @@ class NativeBackend:
     """
 
     name = "mujoco"
-    uses_host_callbacks = True
 
     def __init__(
         self, model: mujoco.MjModel, qpos0, nthread: int | None = None, chunk_size: int | None = None

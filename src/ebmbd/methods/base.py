@@ -63,7 +63,6 @@ class Method:
     fallback_window: float = 0.1
 
     name: ClassVar[str] = "method"
-    supports_host_problems: ClassVar[bool] = True
 
     def __post_init__(self):
         positive_int("num_samples", self.num_samples)

@@ -67,7 +67,6 @@ class DirectNLP:
 
     name: ClassVar[str] = "direct-nlp"
     direct: ClassVar[bool] = True
-    supports_host_problems: ClassVar[bool] = False
 
     def __post_init__(self):
         if self.dynamics not in ("exact", "single_integrator"):

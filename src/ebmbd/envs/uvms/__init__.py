@@ -102,11 +102,6 @@ class UVMSProblem:
         return (self.horizon, ACTION_DIM)
 
     @property
-    def uses_host_callbacks(self) -> bool:
-        """True for the native backend: the solver then keeps the batch on one device."""
-        return getattr(self.backend, "uses_host_callbacks", False)
-
-    @property
     def num_constraints(self) -> int:
         return len(task.CONSTRAINT_NAMES)
 
