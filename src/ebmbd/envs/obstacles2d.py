@@ -49,6 +49,27 @@ def _norm(v):
     return jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)
 
 
+def authors_costs(target: Sequence[float], position_dims: int = 2):
+    """(stage_cost, terminal_cost, trajectory_cost) of the 2D task, as the authors compute J.
+
+    ℓ(x, u) = ‖p - ξ_r‖ + 0.1‖u‖, ℓ_T(x) = 20‖p - ξ_r‖ with p = x[:position_dims], and
+    J = Σ_{t=0}^{H-2} ℓ(x_{t+1}, u_t) + ℓ_T(x_H) (see the module docstring).
+    """
+    tgt = jnp.asarray(np.asarray(target, dtype=np.float64), jnp.float32)
+
+    def stage_cost(x, u):
+        return _norm(x[:position_dims] - tgt) + 0.1 * _norm(u)
+
+    def terminal_cost(x):
+        return 20.0 * _norm(x[:position_dims] - tgt)
+
+    def trajectory_cost(states, actions):
+        stage = jax.vmap(stage_cost)(states[1:-1], actions[:-1])
+        return jnp.sum(stage) + terminal_cost(states[-1])
+
+    return stage_cost, terminal_cost, trajectory_cost
+
+
 def circle_distance(circles: jnp.ndarray, vector: bool = False):
     """Signed distance to the nearest circle; ``circles`` is (M, 3) of (cx, cy, r).
 
@@ -252,20 +273,10 @@ def problem(
     for nm, v in (("start", start), ("target", target_arr)):
         if v.shape != (2,):
             raise ValueError(f"{nm} must be a 2-D point (x, y), got shape {v.shape}")
-    tgt = jnp.asarray(target_arr, jnp.float32)
+    stage_cost, terminal_cost, trajectory_cost = authors_costs(target_arr)
 
     def dynamics(x, u):
         return x + step_length(u, step_size)
-
-    def stage_cost(x, u):
-        return _norm(x - tgt) + 0.1 * _norm(u)
-
-    def terminal_cost(x):
-        return 20.0 * _norm(x - tgt)
-
-    def trajectory_cost(states, actions):
-        stage = jax.vmap(stage_cost)(states[1:-1], actions[:-1])
-        return jnp.sum(stage) + terminal_cost(states[-1])
 
     return CircleFieldProblem(
         dynamics=dynamics,

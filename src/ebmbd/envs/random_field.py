@@ -21,7 +21,6 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Sequence
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -98,11 +97,6 @@ def _connected(circles, start, target, lo, hi, clearance, res: float = 0.05) -> 
     return False
 
 
-def _norm(v):
-    sq = jnp.sum(v * v)
-    return jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)
-
-
 def unicycle_problem(
     circles: np.ndarray,
     start: Sequence[float] = (-1.0, -2.0),
@@ -120,7 +114,6 @@ def unicycle_problem(
     if not (v_max > 0 and omega_max > 0):
         raise ValueError(f"v_max and omega_max must be positive, got {v_max}, {omega_max}")
     start, target_arr = np.asarray(start, float), np.asarray(target, float)
-    tgt = jnp.asarray(target_arr, jnp.float32)
     heading = float(np.arctan2(*(target_arr - start)[::-1]))
     dist = obstacles2d.circle_distance(jnp.asarray(circles, jnp.float32), vector=bool(vector_constraint))
 
@@ -129,15 +122,7 @@ def unicycle_problem(
         w = omega_max * jnp.tanh(u[1])
         return jnp.stack([x[0] + v * jnp.cos(x[2]), x[1] + v * jnp.sin(x[2]), x[2] + w])
 
-    def stage_cost(x, u):
-        return _norm(x[:2] - tgt) + 0.1 * _norm(u)
-
-    def terminal_cost(x):
-        return 20.0 * _norm(x[:2] - tgt)
-
-    def trajectory_cost(states, actions):
-        stage = jax.vmap(stage_cost)(states[1:-1], actions[:-1])
-        return jnp.sum(stage) + terminal_cost(states[-1])
+    stage_cost, terminal_cost, trajectory_cost = obstacles2d.authors_costs(target_arr)
 
     return TrajectoryProblem(
         dynamics=dynamics,

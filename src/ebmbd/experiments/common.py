@@ -134,6 +134,20 @@ def pending_seeds(out: Path, group: str, seeds: Iterable[int]) -> list[int]:
     return [s for s in seeds if not record_path(out, group, s).exists()]
 
 
+def solve_and_record(out: Path, group: str, problem, method, seeds: list[int], size: int, record) -> None:
+    """Solve ``seeds`` as one batch padded to ``size`` seeds and write one record per seed.
+
+    Padding keeps every chunk at one compiled batch size; the padded results are
+    dropped. ``record(result, i)`` turns the i-th seed of the batch into a dict.
+    """
+    from ebmbd.solver import solve_batch
+
+    padded = list(seeds) + [seeds[-1]] * (size - len(seeds))
+    res = solve_batch(problem, method, seeds=padded)
+    for i, seed in enumerate(seeds):
+        write_json_atomic(record_path(out, group, seed), record(res, i))
+
+
 def chunks(seq: Sequence[int], size: int) -> list[list[int]]:
     return [list(seq[i : i + size]) for i in range(0, len(seq), size)]
 

@@ -172,8 +172,6 @@ def group_name(task: str, name: str) -> str:
 
 
 def run_group(out: Path, task: str, name: str, seeds: list[int], chunk: int, field_seed: int, bar) -> None:
-    from ebmbd.solver import solve_batch
-
     group = group_name(task, name)
     todo = common.pending_seeds(out, group, seeds)
     bar.update(len(seeds) - len(todo))
@@ -183,10 +181,9 @@ def run_group(out: Path, task: str, name: str, seeds: list[int], chunk: int, fie
     method = build_method(name, task)
     size = 1 if name in NLP else max(1, min(chunk, len(seeds)))
     for part in common.chunks(todo, size):
-        padded = part + [part[-1]] * (size - len(part))
-        res = solve_batch(problem, method, seeds=padded)
-        for i, seed in enumerate(part):
-            common.write_json_atomic(common.record_path(out, group, seed), _record(res, i, task, name))
+        common.solve_and_record(
+            out, group, problem, method, part, size, lambda res, i: _record(res, i, task, name)
+        )
         bar.update(len(part))
 
 

@@ -35,6 +35,20 @@ DPI = 100
 # -- arguments ---------------------------------------------------------------------
 
 
+# per-step series of the bound figure, in CSV column order
+BOUND_COLUMNS = (
+    "alive_mean",
+    "exact_mean",
+    "lemma1_mean",
+    "theorem1",
+    "theorem1_weighted_mean",
+    "layer_mean",
+    "layer_min",
+    "offset",
+    "sigma",
+)
+
+
 def _csv_floats(text: str) -> tuple[float, ...]:
     try:
         vals = tuple(float(v) for v in text.split(",") if v.strip())
@@ -531,38 +545,10 @@ def bound_figure(out: Path, args) -> dict:
     rows = []
     for kap, r in results.items():
         for k in range(args.bound_steps):
-            rows.append(
-                [kap, k]
-                + [
-                    common.to_float(r[key][k])
-                    for key in (
-                        "alive_mean",
-                        "exact_mean",
-                        "lemma1_mean",
-                        "theorem1",
-                        "theorem1_weighted_mean",
-                        "layer_mean",
-                        "layer_min",
-                        "offset",
-                        "sigma",
-                    )
-                ]
-            )
+            rows.append([kap, k] + [common.to_float(r[key][k]) for key in BOUND_COLUMNS])
     _write_csv(
         out / "bound.csv",
-        [
-            "kappa",
-            "step",
-            "alive_mean",
-            "exact_mean",
-            "lemma1_mean",
-            "theorem1",
-            "theorem1_weighted_mean",
-            "layer_mean",
-            "layer_min",
-            "offset",
-            "sigma",
-        ],
+        ["kappa", "step", *BOUND_COLUMNS],
         rows,
     )
     data = {"task": {**t, **consts}, "seeds": len(seeds), "steps": args.bound_steps}

@@ -18,7 +18,6 @@ from tqdm import tqdm
 
 from ebmbd.envs import obstacles2d
 from ebmbd.experiments import common
-from ebmbd.solver import solve_batch
 
 PAPER = {  # Table I of the paper (RTX 3070): mean cost, mean final distance, runtime (s)
     "mbd": (514.6, 4.3590, 0.0382),
@@ -75,10 +74,9 @@ def run_method(out: Path, problem, name: str, method, seeds: list[int], chunk: i
     bar.update(len(seeds) - len(todo))
     size = 1 if name in PROJECTION else max(1, min(chunk, len(seeds)))
     for part in common.chunks(todo, size):
-        padded = part + [part[-1]] * (size - len(part))  # keep one compiled batch size
-        res = solve_batch(problem, method, seeds=padded)
-        for i, seed in enumerate(part):
-            common.write_json_atomic(common.record_path(out, name, seed), _record(res, problem, name, i))
+        common.solve_and_record(
+            out, name, problem, method, part, size, lambda res, i: _record(res, problem, name, i)
+        )
         bar.update(len(part))
 
 

@@ -23,7 +23,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ebmbd.experiments import common
-from ebmbd.solver import solve, solve_batch
+from ebmbd.solver import solve
 
 PAPER = {  # Table II of the paper (GPU): mean cost, success %, runtime (s)
     "mbd": (427.25, 22.0, 50.0),
@@ -110,10 +110,9 @@ def run(out: Path, problem, methods: dict, names: list[str], seeds: list[int], c
                 if not mine:
                     continue
                 bar.set_postfix_str(f"{n} seeds {mine[0]}..{mine[-1]}")
-                padded = mine + [mine[-1]] * (size - len(mine))  # keep one compiled batch size
-                res = solve_batch(problem, methods[n], seeds=padded)
-                for i, seed in enumerate(mine):
-                    common.write_json_atomic(common.record_path(out, n, seed), _record(res, n, i))
+                common.solve_and_record(
+                    out, n, problem, methods[n], mine, size, lambda res, i, n=n: _record(res, n, i)
+                )
                 bar.update(len(mine))
 
 
