@@ -4,7 +4,9 @@ Prints a table and writes JSON with:
 
 * 2D Table I (50 seeds, 350 samples, 100 steps, H = 70): compile time and time
   per trajectory after compilation, for the exact circle geometry and the
-  certified SDF grid, and their ratio;
+  certified SDF grid, each with the default threefry noise and with
+  ``noise="hash"`` (``ebmbd.noise``), their ratios, and the Table I quality
+  figures of each;
 * a profile of one reverse step at the same batch size: sampling (RNG),
   rollout, constraint distance, softmax and weighting, and the remainder
   (loop and Python overhead), each timed as its own jitted function;
@@ -18,6 +20,7 @@ Prints a table and writes JSON with:
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -35,6 +38,7 @@ import ebmbd
 from ebmbd.barriers import barrier_cost
 from ebmbd.envs import obstacles2d
 from ebmbd.methods.mbd import masked_softmax
+from ebmbd.noise import standard_normal
 from ebmbd.solver import _keys, run
 
 SEEDS = 50
@@ -61,11 +65,14 @@ def cpu_peak_gflops() -> tuple[float, str]:
 
 
 def bench_2d(out: dict) -> None:
-    method = obstacles2d.methods()["eb-mbd"]
+    threefry = obstacles2d.methods()["eb-mbd"]
+    fast = dataclasses.replace(threefry, noise="hash")
     rows = {}
-    for label, problem in (
-        ("exact circles", obstacles2d.problem()),
-        ("SDF grid h=0.02", obstacles2d.problem(sdf_resolution=0.02)),
+    for label, problem, method in (
+        ("exact circles", obstacles2d.problem(), threefry),
+        ("SDF grid h=0.02", obstacles2d.problem(sdf_resolution=0.02), threefry),
+        ("exact circles, noise='hash'", obstacles2d.problem(), fast),
+        ("SDF grid h=0.02, noise='hash'", obstacles2d.problem(sdf_resolution=0.02), fast),
     ):
         res = ebmbd.solve_batch(problem, method, seeds=range(SEEDS))
         compile_s = res.compile_s
@@ -84,9 +91,10 @@ def bench_2d(out: dict) -> None:
             "mean_final_distance": float(np.mean(fd)),
             "feasible_pct": 100 * float(np.mean(res.feasible)),
         }
-    exact = rows["exact circles"]["s_per_traj"]
-    for r in rows.values():
-        r["ratio_to_exact"] = r["s_per_traj"] / exact
+    for label, r in rows.items():
+        exact = "exact circles, noise='hash'" if "hash" in label else "exact circles"
+        r["ratio_to_exact"] = r["s_per_traj"] / rows[exact]["s_per_traj"]
+        r["ratio_to_threefry_exact"] = r["s_per_traj"] / rows["exact circles"]["s_per_traj"]
     out["table1"] = rows
 
 
@@ -102,6 +110,9 @@ def profile_step(out: dict) -> None:
 
     def rng(k):
         return jax.random.normal(k, (n, 70, 2))
+
+    def rng_hash(k):
+        return standard_normal(k, (n, 70, 2), "hash")
 
     def rollout(y):
         u = problem.actions(y)
@@ -130,6 +141,7 @@ def profile_step(out: dict) -> None:
     per_step = _best(compiled, keys, repeats=2) / method.num_steps
     parts["loop, cost terms and overhead (remainder)"] = max(per_step - sum(parts.values()), 0.0)
     out["profile_one_step_single_device_s"] = {"total": per_step, **parts}
+    out["rng_hash_one_step_s"] = _best(jax.jit(rng_hash), key)
     # XLA's cost analysis counts a loop body once, so count one reverse step of the whole
     # batch (sample, evaluate, update) and scale by the number of steps.
     shape = problem.decision_shape
@@ -179,12 +191,17 @@ def main() -> None:
         bench_uvms(out)
     print(f"machine: {out['machine']}; JAX {out['jax']}; devices {len(out['devices'])}")
     print("\n2D Table I, 50 seeds, EB-MBD (authors' code: 0.744 s/trajectory on this machine size)")
-    print("| evaluator | s/trajectory | ratio to exact | compile s | CPU utilisation | cost | feasible % |")
-    print("|---|---|---|---|---|---|---|")
+    print(
+        "| configuration | s/trajectory | ratio to exact (same noise) | ratio to threefry exact | compile s "
+        "| CPU utilisation | cost | final distance | feasible % |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
     for k, r in out["table1"].items():
         print(
-            f"| {k} | {r['s_per_traj']:.4f} | {r['ratio_to_exact']:.2f} | {r['compile_s']:.1f} | "
-            f"{100 * r['utilisation']:.0f} % | {r['mean_cost']:.2f} | {r['feasible_pct']:.0f} |"
+            f"| {k} | {r['s_per_traj']:.4f} | {r['ratio_to_exact']:.2f} | "
+            f"{r['ratio_to_threefry_exact']:.2f} | "
+            f"{r['compile_s']:.1f} | {100 * r['utilisation']:.0f} % | {r['mean_cost']:.2f} | "
+            f"{r['mean_final_distance']:.4f} | {r['feasible_pct']:.0f} |"
         )
     prof = out["profile_one_step_single_device_s"]
     print(
@@ -193,6 +210,7 @@ def main() -> None:
     for k, v in prof.items():
         if k != "total":
             print(f"  {k:45s} {1e3 * v:7.2f} ms  ({100 * v / prof['total']:.0f} %)")
+    print(f"  {'sampling with noise=hash instead':45s} {1e3 * out['rng_hash_one_step_s']:7.2f} ms")
     f = out["flops"]
     print(
         f"\nFLOPs: {f['per_trajectory_gflop']:.3f} GFLOP/trajectory, achieved {f['achieved_gflops']:.1f} "

@@ -10,14 +10,15 @@ from ebmbd.methods.mbd import MBDState, masked_softmax
 from ebmbd.result import STATUS_FALLBACK_SAMPLE, STATUS_INFEASIBLE, STATUS_ITERATE
 
 
-def test_weighted_mean_matches_gaussian_posterior_for_quadratic_cost():
+@pytest.mark.parametrize("noise", ebmbd.noise.GENERATORS)
+def test_weighted_mean_matches_gaussian_posterior_for_quadratic_cost(noise):
     """For J = ½(x-a)ᵀA(x-a) and samples ~ N(m, σ²I), the softmax(-J/λ) mean → the posterior mean."""
     dim = 3
     a = jnp.array([0.4, -0.3, 0.2])
     A = jnp.diag(jnp.array([1.0, 2.0, 4.0]))
     lam = 0.5
     problem = ebmbd.Problem(cost=lambda x: 0.5 * (x - a) @ A @ (x - a), constraint=None, dim=dim)
-    method = ebmbd.MBD(num_samples=400_000, num_steps=10, temperature=lam)
+    method = ebmbd.MBD(num_samples=400_000, num_steps=10, temperature=lam, noise=noise)
     k = 3
     x = jnp.array([0.3, 0.1, -0.2])
     state = MBDState(x)

@@ -3,6 +3,7 @@
 # first: configures JAX's CPU devices before any backend starts
 import ebmbd._devices  # noqa: F401, I001
 
+from ebmbd import noise
 from ebmbd.barriers import AdaptiveBarrier, Barrier, EmergingBarrier
 from ebmbd.methods import CEM, DPCCMBD, EBMBD, MBD, MPPI, REGISTRY, Method, ProjectedMBD, get_method
 from ebmbd.methods.nlp import DirectNLP, solve_direct
@@ -34,4 +35,5 @@ __all__ = [
     "SolveResult",
     "solve",
     "solve_batch",
+    "noise",
 ]

@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ebmbd.barriers import aggregate_margin
+from ebmbd.noise import Generator, check_generator
 from ebmbd.problems import Evaluation
 
 
@@ -56,11 +57,15 @@ class Method:
         num_steps: S, number of iterations (reverse diffusion steps).
         fallback_window: fraction of the last steps whose best feasible sample is
             returned when the final iterate is infeasible (see ``ebmbd.solve``).
+        noise: the random-number generator of the sampling noise, ``"threefry"``
+            (JAX's default) or ``"hash"`` (about 3x cheaper on a CPU; see
+            :mod:`ebmbd.noise`).
     """
 
     num_samples: int = 350
     num_steps: int = 100
     fallback_window: float = 0.1
+    noise: Generator = "threefry"
 
     name: ClassVar[str] = "method"
 
@@ -71,6 +76,7 @@ class Method:
             raise TypeError(f"fallback_window must be a number in (0, 1], got {self.fallback_window!r}")
         if not 0 < self.fallback_window <= 1:
             raise ValueError(f"fallback_window must be in (0, 1], got {self.fallback_window}")
+        check_generator(self.noise)
 
     def init(self, shape: tuple[int, ...], key) -> Any:
         raise NotImplementedError

@@ -17,11 +17,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar, NamedTuple
 
-import jax
 import jax.numpy as jnp
 
 from ebmbd.barriers import aggregate_margin
 from ebmbd.methods.base import Method, feasible_mask, positive_float
+from ebmbd.noise import standard_normal
 
 
 class CEMState(NamedTuple):
@@ -65,7 +65,7 @@ class CEM(Method):
         return CEMState(jnp.zeros(shape, dt), jnp.full(shape, self.init_std, dt))
 
     def sample(self, state, k, key, shape):
-        noise = jax.random.normal(key, (self.num_samples, *shape), jnp.float32).astype(state.mean.dtype)
+        noise = standard_normal(key, (self.num_samples, *shape), self.noise).astype(state.mean.dtype)
         return state.mean + state.std * noise
 
     def rank_key(self, evaluation) -> jnp.ndarray:

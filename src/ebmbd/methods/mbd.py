@@ -34,12 +34,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal, NamedTuple
 
-import jax
 import jax.numpy as jnp
 
 from ebmbd.barriers import Barrier, EmergingBarrier, aggregate_margin, barrier_cost
 from ebmbd.diffusion import noise_schedule, step_alpha_bar
 from ebmbd.methods.base import Method, feasible_mask, positive_float
+from ebmbd.noise import standard_normal
 from ebmbd.problems import Evaluation
 
 
@@ -68,16 +68,6 @@ def masked_softmax(logits: jnp.ndarray, alive: jnp.ndarray) -> jnp.ndarray:
     uniform = jnp.full_like(w, 1.0 / w.shape[0])
     fallback = jnp.where(any_alive, best, uniform)
     return jnp.where(total > 0, w / jnp.where(total > 0, total, 1.0), fallback)
-
-
-def _normal(key, shape) -> jnp.ndarray:
-    """Standard normal draws in the default float dtype, generated from float32 bits.
-
-    With ``jax_enable_x64`` the iterate and samples are float64, but drawing the
-    noise in float32 first keeps the random numbers the same as in float32 mode,
-    so float32 and float64 solves of the same seed differ only by rounding.
-    """
-    return jax.random.normal(key, shape, jnp.float32).astype(jnp.result_type(float))
 
 
 @dataclass(frozen=True)
@@ -128,11 +118,11 @@ class MBD(Method):
     def init(self, shape, key):
         barrier = self.barrier_schedule
         bstate = () if barrier is None else barrier.init_state(self.num_steps)
-        return MBDState(_normal(key, shape), bstate)
+        return MBDState(standard_normal(key, shape, self.noise), bstate)
 
     def sample(self, state, k, key, shape):
         ab = step_alpha_bar(self.schedule, k)
-        noise = _normal(key, (self.num_samples, *shape))
+        noise = standard_normal(key, (self.num_samples, *shape), self.noise)
         return state.x / jnp.sqrt(ab) + self.sampling_std(k) * noise
 
     def relaxation(self, state, k):

@@ -21,11 +21,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar, Literal, NamedTuple
 
-import jax
 import jax.numpy as jnp
 
 from ebmbd.methods.base import Method, feasible_mask, positive_float
 from ebmbd.methods.mbd import masked_softmax
+from ebmbd.noise import standard_normal
 from ebmbd.problems import Evaluation
 
 
@@ -79,7 +79,7 @@ class MPPI(Method):
         return MPPIState(jnp.zeros(shape, jnp.result_type(float)))
 
     def sample(self, state, k, key, shape):
-        noise = jax.random.normal(key, (self.num_samples, *shape), jnp.float32).astype(state.mean.dtype)
+        noise = standard_normal(key, (self.num_samples, *shape), self.noise).astype(state.mean.dtype)
         return state.mean + self.std(k) * noise
 
     def alive(self, state, k, evaluation):
