@@ -1,9 +1,10 @@
 """Rollout backends: one batch simulator interface, several implementations.
 
 A backend wraps one MuJoCo model and an initial configuration and exposes a
-single JAX-traceable method::
+two JAX-traceable methods::
 
     backend.rollout(controls) -> (sensordata, qpos)
+    backend.sensordata(controls) -> sensordata   # the same readings, without qpos
 
 ``controls`` has shape (..., H, nu) (any leading batch axes, e.g.
 (num_samples, horizon, 11)); it returns the sensor readings at the states

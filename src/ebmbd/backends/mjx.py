@@ -67,3 +67,7 @@ class MJXBackend:
             sens.reshape(*lead, h + 1, m.nsensordata).astype(controls.dtype),
             qpos.reshape(*lead, h + 1, m.nq).astype(controls.dtype),
         )
+
+    def sensordata(self, controls: jnp.ndarray) -> jnp.ndarray:
+        """The sensordata part of :meth:`rollout`, (..., H+1, ns)."""
+        return self.rollout(controls)[0]

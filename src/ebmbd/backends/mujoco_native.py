@@ -69,11 +69,14 @@ class NativeBackend:
         self._buffers: dict = {}
 
     # -- host side ---------------------------------------------------------
-    def rollout_numpy(self, controls: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Host rollout. ``controls`` (B, H, nu) -> sensordata (B, H+1, ns), qpos (B, H+1, nq), float64.
+    def rollout_numpy(
+        self, controls: np.ndarray, with_qpos: bool = True, dtype=np.float64
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Host rollout. ``controls`` (B, H, nu) -> sensordata (B, H+1, ns), qpos (B, H+1, nq).
 
         Runs H+1 steps (the last with zero control): MuJoCo records the sensors
         of the state *before* each step, so the H+1 readings are those of x_0..x_H.
+        The results are fresh arrays of ``dtype``; qpos is None unless ``with_qpos``.
         """
         controls = np.asarray(controls, dtype=np.float64)
         m = self.model
@@ -96,10 +99,13 @@ class NativeBackend:
             self._pool.rollout(
                 m, self._datas, self.initial_state, ctrl, state=state, sensordata=sens, chunk_size=chunk
             )
-            qpos = np.empty((b, h + 1, m.nq))
+            sens_out = sens.astype(dtype)  # a copy: the buffer is reused by the next call
+            if not with_qpos:
+                return sens_out, None
+            qpos = np.empty((b, h + 1, m.nq), dtype)
             qpos[:, 0] = self.qpos0
             qpos[:, 1:] = state[:, :h, 1 : 1 + m.nq]
-            return sens.copy(), qpos
+            return sens_out, qpos
 
     # -- JAX side ----------------------------------------------------------
     def rollout(self, controls: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
@@ -117,10 +123,23 @@ class NativeBackend:
         def host(u):
             u = np.asarray(u)
             batch = u.shape[:-2]
-            sens, qpos = self.rollout_numpy(u.reshape(-1, h, m.nu))
-            return (
-                sens.reshape(*batch, h + 1, m.nsensordata).astype(dtype),
-                qpos.reshape(*batch, h + 1, m.nq).astype(dtype),
-            )
+            sens, qpos = self.rollout_numpy(u.reshape(-1, h, m.nu), dtype=dtype)
+            return sens.reshape(*batch, h + 1, m.nsensordata), qpos.reshape(*batch, h + 1, m.nq)
 
         return jax.pure_callback(host, shapes, controls, vmap_method="expand_dims")
+
+    def sensordata(self, controls: jnp.ndarray) -> jnp.ndarray:
+        """Like :meth:`rollout` but only the sensordata (..., H+1, ns): no qpos is copied out."""
+        m = self.model
+        if controls.ndim < 2 or controls.shape[-1] != m.nu:
+            raise ValueError(f"controls must have shape (..., horizon, {m.nu}), got {controls.shape}")
+        lead, h = controls.shape[:-2], controls.shape[-2]
+        dtype = controls.dtype
+        shape = jax.ShapeDtypeStruct((*lead, h + 1, m.nsensordata), dtype)
+
+        def host(u):
+            u = np.asarray(u)
+            sens, _ = self.rollout_numpy(u.reshape(-1, h, m.nu), with_qpos=False, dtype=dtype)
+            return sens.reshape(*u.shape[:-2], h + 1, m.nsensordata)
+
+        return jax.pure_callback(host, shape, controls, vmap_method="expand_dims")

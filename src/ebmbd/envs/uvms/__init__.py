@@ -114,7 +114,7 @@ class UVMSProblem:
     def evaluate(self, decisions: jnp.ndarray) -> Evaluation:
         """J (N,) and the per-part minima of g over x_0..x_H (N, 4) for decisions (N, H, 11)."""
         u = self.actions(decisions)
-        sens, _ = self.backend.rollout(u)
+        sens = self.backend.sensordata(u)
         cost = task.trajectory_cost(sens, u, self.geometry, self.control_weights)
         cons = jnp.min(task.clearance(sens, self.geometry), axis=-2)
         return Evaluation(cost, cons)

@@ -10,6 +10,11 @@ distance between a line segment and an axis-aligned box, computed exactly.
   the distance is the minimum of the 12 edge-to-box distances of the hull and
   the 8 corner-to-hull distances of the obstacle (moved into the hull frame).
 
+Every primitive also has a structure-of-arrays form (``*_soa``, one array per
+coordinate), which the task uses: XLA fuses elementwise code on separate
+coordinate arrays into vectorised loops several times faster than code that
+slices a trailing axis of 3.
+
 Exterior distances are exact (up to float32 rounding). Inside contact the value
 is minus the penetration depth of the segment (the smallest translation that
 separates it, by separating axes), so it keeps decreasing as a link goes deeper
@@ -48,7 +53,7 @@ def segment_box_distance(a: jnp.ndarray, b: jnp.ndarray, half: jnp.ndarray) -> j
     The squared exterior distance f(t) = Σ_i max(0, |a_i + t d_i| - h_i)² is convex,
     continuously differentiable and piecewise quadratic in t ∈ [0, 1], with knots
     where a coordinate crosses a face plane. With L the largest knot where f' < 0
-    and R the smallest where f' >= 0 (0 and 1 count as knots), the minimiser lies
+    and R the smallest where f' >= 0 (L = 0, R = 1 if there is none), the minimiser lies
     in [L, R] and no knot lies strictly inside, so the active faces are fixed there
     and the minimiser is closed form. No sorting is needed. For a segment that
     enters the box the value is minus the penetration depth (separating axes).
@@ -74,7 +79,9 @@ def _segment_box_soa(a: list, b: list, h: list) -> jnp.ndarray:
     zero = jnp.zeros_like(d[0])
     one = zero + 1.0
     lo, hi = zero, one
-    for k in [jnp.clip(t, 0.0, 1.0) for t in t_p + t_m] + [zero, one]:
+    # The ends 0 and 1 need no slope test: lo = 0, hi = 1 already bound the interval, and
+    # if f'(0) >= 0 (f'(1) < 0) the closed form below clips to that end by convexity.
+    for k in [jnp.clip(t, 0.0, 1.0) for t in t_p + t_m]:
         slope = zero  # f'(k) / 2
         for i in range(3):
             x = a[i] + k * d[i]
@@ -141,6 +148,25 @@ def capsule_box_distance(
     return segment_box_distance(a, b, box_half) - radius
 
 
+def capsule_boxes_distance(
+    centre: list, axis: list, half_length: float, radius: float, box_centre: np.ndarray, box_half: np.ndarray
+) -> jnp.ndarray:
+    """Signed distance of capsules to each of W static axis-aligned boxes, structure of arrays.
+
+    Args:
+        centre, axis: 3 arrays each (one per world coordinate), all of one shape (...).
+        half_length, radius: the capsule's.
+        box_centre, box_half: (W, 3) the boxes.
+    Returns:
+        (..., W) the distances, the same numbers as :func:`capsule_box_distance`.
+    """
+    dt = centre[0].dtype
+    bc = [jnp.asarray(box_centre[:, i], dt) for i in range(3)]
+    a = [centre[i][..., None] - half_length * axis[i][..., None] - bc[i] for i in range(3)]
+    b = [centre[i][..., None] + half_length * axis[i][..., None] - bc[i] for i in range(3)]
+    return _segment_box_soa(a, b, [jnp.asarray(box_half[:, i], dt) for i in range(3)]) - radius
+
+
 def box_corners(half: np.ndarray) -> np.ndarray:
     """The 8 corners of a box with half sizes ``half`` (3,), shape (8, 3), in its own frame."""
     return np.array([[sx, sy, sz] for sx, sy, sz in itertools.product((-1, 1), repeat=3)]) * np.asarray(half)
@@ -171,9 +197,16 @@ def box_box_distance(
         (...,) the distance: the minimum of the 12 edge-to-box distances of the moving
         box and the 8 corner-to-box distances of the static one.
     """
-    dt = centre.dtype
-    c = [centre[..., i, None] for i in range(3)]
-    r = [[rot[..., i, j, None] for j in range(3)] for i in range(3)]
+    c = [centre[..., i] for i in range(3)]
+    r = [[rot[..., i, j] for j in range(3)] for i in range(3)]
+    return box_box_distance_soa(c, r, half, box_centre, box_half)
+
+
+def box_box_distance_soa(c: list, r: list, half: np.ndarray, box_centre: np.ndarray, box_half: np.ndarray):
+    """:func:`box_box_distance` on a structure of arrays: ``c`` is 3 arrays (...,), ``r`` 3 x 3 of them."""
+    dt = c[0].dtype
+    c = [ci[..., None] for ci in c]
+    r = [[rij[..., None] for rij in row] for row in r]
     bc = np.asarray(box_centre, np.float64)
     # Edges of the moving box, in the static box frame: c + R s - box_centre, (..., 12) per coordinate.
     s, e = box_edges(half)
@@ -200,10 +233,14 @@ def box_box_distance(
 
 def quat_to_mat(q: jnp.ndarray) -> jnp.ndarray:
     """Rotation matrices (..., 3, 3) from unit quaternions (..., 4) in MuJoCo's (w, x, y, z) order."""
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    r = [
+    r = quat_to_mat_soa(*(q[..., i] for i in range(4)))
+    return jnp.stack([jnp.stack(row, axis=-1) for row in r], axis=-2)
+
+
+def quat_to_mat_soa(w, x, y, z) -> list:
+    """The rotation matrix of unit quaternions (w, x, y, z) as 3 x 3 nested lists of arrays."""
+    return [
         [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
     ]
-    return jnp.stack([jnp.stack(row, axis=-1) for row in r], axis=-2)

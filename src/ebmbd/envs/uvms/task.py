@@ -116,24 +116,33 @@ def clearance(sens: jnp.ndarray, geo: TaskGeometry) -> jnp.ndarray:
     on its distance to the walls, exact unless a hull corner enters the
     window, which is smaller than the hull); the capsules against each wall.
     """
-    dt = sens.dtype
-    hull = geometry.box_box_distance(
-        sensor(sens, geo, "hull_pos"),
-        geometry.quat_to_mat(sensor(sens, geo, "hull_quat")),
+    coords = jnp.moveaxis(sens, -1, 0)  # (ns, ..., T): one contiguous array per reading
+
+    def reading(name: str) -> list:
+        start, size = geo.slices[name]
+        return [coords[start + i] for i in range(size)]
+
+    hull = geometry.box_box_distance_soa(
+        reading("hull_pos"),
+        geometry.quat_to_mat_soa(*reading("hull_quat")),
         geo.hull_half,
         geo.shell_centre,
         geo.shell_half,
     )
-    caps = []
-    wc = jnp.asarray(geo.wall_centre, dt)
-    wh = jnp.asarray(geo.wall_half, dt)
-    for i, c in enumerate(CAPSULES):
-        centre = sensor(sens, geo, f"{c}_pos")[..., None, :]
-        axis = sensor(sens, geo, f"{c}_axis")[..., None, :]
-        d = geometry.capsule_box_distance(
-            centre, axis, geo.capsule_half_length[i], geo.capsule_radius[i], wc, wh
+    caps = [
+        jnp.min(
+            geometry.capsule_boxes_distance(
+                reading(f"{c}_pos"),
+                reading(f"{c}_axis"),
+                float(geo.capsule_half_length[i]),
+                float(geo.capsule_radius[i]),
+                geo.wall_centre,
+                geo.wall_half,
+            ),
+            axis=-1,
         )
-        caps.append(jnp.min(d, axis=-1))
+        for i, c in enumerate(CAPSULES)
+    ]
     return jnp.stack([hull, *caps], axis=-1)
 
 
