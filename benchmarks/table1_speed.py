@@ -2,16 +2,18 @@
 
     python benchmarks/table1_speed.py [--seeds 50]
 
-Prints, for MBD and EB-MBD: compile time, time per trajectory after
-compilation, and the ratio to a baseline run in the same process: the same
-solve through the generic ``TrajectoryProblem`` scan evaluator on one CPU
-device (no closed-form evaluator, no sharding). The authors' code takes
-0.744 s per trajectory on this machine size (shared/reference/numbers.md).
+Prints, for MBD, EB-MBD and EB-MBD with ``noise="hash"`` (``ebmbd.noise``):
+compile time, time per trajectory after compilation, and the ratio to a
+baseline run in the same process: the same solve through the generic
+``TrajectoryProblem`` scan evaluator on one CPU device (no closed-form
+evaluator, no sharding). The authors' code takes 0.744 s per trajectory on
+this machine size (shared/reference/numbers.md).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 from functools import partial
 
@@ -70,13 +72,17 @@ def main() -> None:
     print(f"devices: {jax.devices()}")
     problem = obstacles2d.problem()
     baseline_problem = generic_problem()
-    for name in ("eb-mbd", "mbd"):
-        method = obstacles2d.methods()[name]
+    configs = {
+        "eb-mbd": obstacles2d.methods()["eb-mbd"],
+        "eb-mbd, noise='hash'": dataclasses.replace(obstacles2d.methods()["eb-mbd"], noise="hash"),
+        "mbd": obstacles2d.methods()["mbd"],
+    }
+    for name, method in configs.items():
         c_lib, t_lib, res = time_library(problem, method, args.seeds, args.repeats)
         c_base, t_base = time_baseline(baseline_problem, method, args.seeds, args.repeats)
         fd = obstacles2d.final_distance(res.states)
         print(
-            f"{name:7s} {t_lib:.4f} s/trajectory (compile {c_lib:.1f} s) | "
+            f"{name:20s} {t_lib:.4f} s/trajectory (compile {c_lib:.1f} s) | "
             f"baseline {t_base:.4f} s/trajectory (compile {c_base:.1f} s) | "
             f"speed-up x{t_base / t_lib:.2f} | vs authors' {AUTHORS_S_PER_TRAJ} s: "
             f"x{AUTHORS_S_PER_TRAJ / t_lib:.1f} | cost {np.mean(res.cost):.2f}, final distance "

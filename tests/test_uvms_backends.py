@@ -93,6 +93,7 @@ def test_evaluate_matches_the_task_functions(native):
     ev = native.evaluate(y)
     u = native.actions(y)
     sens, _ = native.backend.rollout(u)
+    np.testing.assert_array_equal(native.backend.sensordata(u), sens)  # the evaluator's qpos-free path
     geo = native.geometry
     np.testing.assert_allclose(ev.cost, task.trajectory_cost(sens, u, geo, native.control_weights), rtol=1e-6)
     np.testing.assert_allclose(ev.constraints, jnp.min(task.clearance(sens, geo), axis=-2), atol=1e-6)
@@ -131,6 +132,7 @@ def test_native_and_mjx_agree_over_one_second(native, mjx_problem):
     u = native.actions(y)
     sens_n, qpos_n = native.backend.rollout(u)
     sens_j, qpos_j = jax.jit(mjx_problem.backend.rollout)(u)
+    np.testing.assert_allclose(jax.jit(mjx_problem.backend.sensordata)(u), sens_j, atol=1e-6)
     geo = native.geometry
     wn, wj = task.sensor(sens_n, geo, "wrist_pos"), task.sensor(sens_j, geo, "wrist_pos")
     assert float(jnp.max(jnp.linalg.norm(wn - wn[:, :1], axis=-1))) > 0.01  # the wrist does move

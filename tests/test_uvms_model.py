@@ -205,7 +205,7 @@ def test_task_is_feasible_and_start_is_clear(model):
     assert np.linalg.norm(d.site("wrist").xpos - geo.target) > 0.4
     assert not bool(task.wrist_inside(s, geo)[0])
     # A goal pose found by random search over the analytic g: the vehicle in front of the
-    # window, the arm stretched through it; 2.7 cm of clearance, so feasible but tight.
+    # window, the arm stretched through it; 3.8 cm of clearance, so feasible but tight.
     q = np.array([0.327, 0.13, -0.04, 0.995, 0.004, -0.042, 0.088, 3.167, 1.43, 2.712])
     q[3:7] /= np.linalg.norm(q[3:7])
     d.qpos[:] = q
@@ -213,7 +213,7 @@ def test_task_is_feasible_and_start_is_clear(model):
     s = jnp.asarray(d.sensordata[None], jnp.float64)
     assert np.linalg.norm(d.site("wrist").xpos - geo.target) < 2e-3
     assert bool(task.wrist_inside(s, geo)[0])
-    assert 0.02 < float(jnp.min(task.clearance(s, geo))) < 0.03
+    assert 0.03 < float(jnp.min(task.clearance(s, geo))) < 0.045
 
 
 def test_penetration_depth_points_to_the_way_out():
@@ -235,3 +235,17 @@ def test_penetration_depth_points_to_the_way_out():
         geometry.segment_box_distance(jnp.array([-0.2, 0.0751, 0.0]), jnp.array([0.2, 0.0751, 0.0]), half)
     )
     assert 0 < out < 2e-4
+
+
+def test_window_is_the_documented_0_14_by_0_14_m_and_the_front_face_has_no_gaps(model):
+    g = {n: (model.geom(n).pos.copy(), model.geom(n).size.copy()) for n in task.WALLS}
+    (pl, sl), (pr, sr) = g["front_left"], g["front_right"]
+    (pt, st), (pb, sb) = g["front_top"], g["front_bottom"]
+    width = (pl[1] - sl[1]) - (pr[1] + sr[1])
+    height = (pt[2] - st[2]) - (pb[2] + sb[2])
+    assert width == pytest.approx(0.14, abs=1e-9) and height == pytest.approx(0.14, abs=1e-9)
+    # the side pieces span exactly the window's height, so the face is closed around the window
+    assert sl[2] == pytest.approx(height / 2) and sr[2] == pytest.approx(height / 2)
+    # and the top and bottom pieces reach the shell's top and bottom
+    shell_half = model.geom("shell").size
+    assert pt[2] + st[2] == pytest.approx(shell_half[2]) and pb[2] - sb[2] == pytest.approx(-shell_half[2])

@@ -103,10 +103,10 @@
       <geom name="wall_right" class="wall" pos="0 -0.21 0" size="0.20 0.01 0.17"/>
       <geom name="wall_top" class="wall" pos="0 0 0.16" size="0.20 0.20 0.01"/>
       <geom name="wall_bottom" class="wall" pos="0 0 -0.16" size="0.20 0.20 0.01"/>
-      <geom name="front_top" class="wall" pos="-0.21 0 0.11" size="0.01 0.22 0.06"/>
-      <geom name="front_bottom" class="wall" pos="-0.21 0 -0.11" size="0.01 0.22 0.06"/>
-      <geom name="front_left" class="wall" pos="-0.21 0.145 0" size="0.01 0.075 0.05"/>
-      <geom name="front_right" class="wall" pos="-0.21 -0.145 0" size="0.01 0.075 0.05"/>
+      <geom name="front_top" class="wall" pos="-0.21 0 0.12" size="0.01 0.22 0.05"/>
+      <geom name="front_bottom" class="wall" pos="-0.21 0 -0.12" size="0.01 0.22 0.05"/>
+      <geom name="front_left" class="wall" pos="-0.21 0.145 0" size="0.01 0.075 0.07"/>
+      <geom name="front_right" class="wall" pos="-0.21 -0.145 0" size="0.01 0.075 0.07"/>
       <geom name="shell" type="box" size="0.22 0.22 0.17" group="3" rgba="1 1 1 0.05"/>
       <site name="target" pos="-0.14 0 0" size="0.015" rgba="0.1 0.9 0.2 1"/>
     </body>
