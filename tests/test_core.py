@@ -177,3 +177,26 @@ def test_every_registered_method_runs_and_reports_honest_feasibility():
             assert bool(res.feasible) == (g >= 0), name
         assert res.margin == pytest.approx(g, abs=1e-4), name
         assert np.isfinite(res.cost), name
+
+
+def test_lowest_cost_output_rule_returns_a_cheaper_feasible_sample_or_the_iterate():
+    problem = ebmbd.Problem(
+        cost=lambda x: jnp.sum((x - 1.5) ** 2), constraint=lambda x: jnp.sum(x**2) - 0.25, dim=2
+    )
+    kw = dict(num_samples=32, num_steps=10, temperature=0.5)
+    replaced = 0
+    for seed in range(6):
+        it = ebmbd.solve(problem, ebmbd.EBMBD(**kw), seed=seed)
+        lc = ebmbd.solve(problem, ebmbd.EBMBD(**kw, output_rule="lowest-cost"), seed=seed)
+        assert lc.cost <= it.cost and (lc.feasible or not it.feasible)
+        x = np.asarray(lc.x, np.float64)
+        assert lc.cost == pytest.approx(float(np.sum((x - 1.5) ** 2)), rel=1e-5)  # recomputed on the answer
+        if lc.status == 3:
+            replaced += 1
+            assert it.status == STATUS_ITERATE and lc.feasible and lc.cost < it.cost
+            assert "lowest-cost" in lc.message
+        else:
+            np.testing.assert_array_equal(lc.x, it.x)
+    assert replaced > 0
+    with pytest.raises(ValueError, match="output_rule"):
+        ebmbd.EBMBD(output_rule="best")

@@ -10,6 +10,7 @@ import numpy as np
 STATUS_ITERATE = 0
 STATUS_FALLBACK_SAMPLE = 1
 STATUS_INFEASIBLE = 2
+STATUS_LOWER_COST_SAMPLE = 3
 
 STATUS_TEXT = {
     STATUS_ITERATE: "feasible: returned the final diffusion iterate",
@@ -18,6 +19,10 @@ STATUS_TEXT = {
         "sample of the last steps was returned"
     ),
     STATUS_INFEASIBLE: "infeasible: no feasible sample was evaluated in the last steps",
+    STATUS_LOWER_COST_SAMPLE: (
+        "feasible: a feasible sample of the last steps cost less than the feasible final "
+        "iterate and was returned (output_rule='lowest-cost')"
+    ),
 }
 
 

@@ -10,7 +10,9 @@ Output rule (a documented deviation from the paper, which returns the
 weighted-mean iterate unconditionally): return the final iterate if it is
 feasible; otherwise the lowest-cost feasible sample evaluated in the last
 ``fallback_window`` fraction of steps (10 % by default); otherwise the
-(infeasible) final iterate with ``feasible=False``. On a non-convex feasible
+(infeasible) final iterate with ``feasible=False``. With
+``output_rule="lowest-cost"`` on the method, a feasible iterate is also
+replaced by that sample when the sample costs less (status 3). On a non-convex feasible
 set the weighted mean of feasible samples can be infeasible; this rule never
 returns something less feasible than the mean, and ``feasible``/``margin`` are
 recomputed on the returned decision, never copied from an earlier estimate.
@@ -34,6 +36,7 @@ from ebmbd.result import (
     STATUS_FALLBACK_SAMPLE,
     STATUS_INFEASIBLE,
     STATUS_ITERATE,
+    STATUS_LOWER_COST_SAMPLE,
     STATUS_TEXT,
     History,
     SolveResult,
@@ -115,13 +118,20 @@ def run(problem, method: Method, key, diagnostics: bool = False):
     margins = aggregate_margin(ev.constraints)
     iterate_feasible = (margins[0] >= 0) & jnp.isfinite(ev.cost[0])
     use_best = ~iterate_feasible & jnp.isfinite(best_cost)
+    cheaper = iterate_feasible & jnp.isfinite(best_cost) & (ev.cost[1] < ev.cost[0])
+    if method.output_rule == "lowest-cost":
+        use_best = use_best | cheaper
     pick = jnp.where(use_best, 1, 0)
     decision = jnp.where(use_best, best_x, final)
     cost, margin = ev.cost[pick], margins[pick]
     feasible = (margin >= 0) & jnp.isfinite(cost)
     status = jnp.where(
         feasible,
-        jnp.where(use_best, STATUS_FALLBACK_SAMPLE, STATUS_ITERATE),
+        jnp.where(
+            use_best,
+            jnp.where(iterate_feasible, STATUS_LOWER_COST_SAMPLE, STATUS_FALLBACK_SAMPLE),
+            STATUS_ITERATE,
+        ),
         STATUS_INFEASIBLE,
     )
     out = {

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numbers
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import jax.numpy as jnp
 import numpy as np
@@ -57,6 +57,10 @@ class Method:
         num_steps: S, number of iterations (reverse diffusion steps).
         fallback_window: fraction of the last steps whose best feasible sample is
             returned when the final iterate is infeasible (see ``ebmbd.solve``).
+        output_rule: ``"iterate"`` (default): return the final iterate whenever it is
+            feasible; ``"lowest-cost"``: return the lowest-cost feasible candidate among
+            the final iterate and the best feasible sample of the fallback window (see
+            ``ebmbd.solve``).
         noise: the random-number generator of the sampling noise, ``"threefry"``
             (JAX's default) or ``"hash"`` (about 3x cheaper on a CPU; see
             :mod:`ebmbd.noise`).
@@ -65,6 +69,7 @@ class Method:
     num_samples: int = 350
     num_steps: int = 100
     fallback_window: float = 0.1
+    output_rule: Literal["iterate", "lowest-cost"] = "iterate"
     noise: Generator = "threefry"
 
     name: ClassVar[str] = "method"
@@ -76,6 +81,8 @@ class Method:
             raise TypeError(f"fallback_window must be a number in (0, 1], got {self.fallback_window!r}")
         if not 0 < self.fallback_window <= 1:
             raise ValueError(f"fallback_window must be in (0, 1], got {self.fallback_window}")
+        if self.output_rule not in ("iterate", "lowest-cost"):
+            raise ValueError(f"output_rule must be 'iterate' or 'lowest-cost', got {self.output_rule!r}")
         check_generator(self.noise)
 
     def init(self, shape: tuple[int, ...], key) -> Any:

@@ -194,12 +194,15 @@ def methods() -> dict:
     or a late (κ = 1) emergence it stays outside. More samples did not help: 512
     samples gave 62 % success on seeds 50-65 but 22 % on seeds 0-17 (128 samples: 40 %
     on seeds 50-69, 56 % on seeds 0-17), so it is about 40 % either way, with a large
-    spread between seed sets.
+    spread between seed sets. Both methods use ``output_rule="lowest-cost"``: a
+    feasible iterate stopped in the window's mouth is replaced by a cheaper feasible
+    sample of the last steps when there is one (45 % instead of 40 % success on seeds
+    50-69 for EB-MBD).
     """
     from ebmbd.barriers import EmergingBarrier
     from ebmbd.methods import EBMBD, MBD
 
-    common = dict(num_samples=128, num_steps=60, temperature=2.0)
+    common = dict(num_samples=128, num_steps=60, temperature=2.0, output_rule="lowest-cost")
     return {
         "mbd": MBD(**common),
         "eb-mbd": EBMBD(**common, barrier=EmergingBarrier(c_max=0.1, kappa=0.3, mu=5.0)),
