@@ -17,6 +17,7 @@ Each line ends in PASS or FAIL against the issue's criterion. Usage:
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib
 
 import numpy as np
@@ -73,12 +74,7 @@ def main() -> int:
         uvms = importlib.import_module("ebmbd.envs.uvms")
         prob = uvms.problem(backend="mujoco")
         ref = uvms.methods()["eb-mbd"]
-        ad = ebmbd.EBMBD(
-            num_samples=ref.num_samples,
-            num_steps=ref.num_steps,
-            temperature=ref.temperature,
-            barrier=ebmbd.AdaptiveBarrier(),
-        )
+        ad = dataclasses.replace(ref, barrier=ebmbd.AdaptiveBarrier())  # same budget and output rule
         s = range(args.uvms)
         ra, rf = ebmbd.solve_batch(prob, ad, seeds=s), ebmbd.solve_batch(prob, ref, seeds=s)
         sa, sf = 100 * np.mean(ra.success), 100 * np.mean(rf.success)
