@@ -6,6 +6,8 @@ Prints, for the native backend:
 * the solver's steps/s for one EB-MBD solve at the same budget (same number of
   simulated steps: ``num_samples x num_steps x (horizon + 1)``);
 * their ratio, solver time / raw rollout time (1.0 means no overhead);
+* one batch evaluation split into raw rollout, the rollout through
+  ``jax.pure_callback``, the clearance g, and the whole ``evaluate``;
 and, with ``--mjx``, MJX steps/s on this machine at a small batch.
 
 Usage::
@@ -40,6 +42,36 @@ def raw_rollouts(problem, num_samples: int, repeats: int, seed: int = 0) -> floa
     return time.perf_counter() - t0
 
 
+def _best_ms(fn, *args, repeats: int = 15) -> float:
+    jax.block_until_ready(fn(*args))
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t0)
+    return 1e3 * best
+
+
+def breakdown(problem, num_samples: int) -> None:
+    """One batch evaluation split into its parts: where the solver's overhead goes."""
+    import jax.numpy as jnp
+
+    from ebmbd.envs.uvms import task
+
+    y = np.random.default_rng(0).normal(size=(num_samples, problem.horizon, 11)).astype(np.float32)
+    u = np.asarray(problem.actions(y), np.float64)
+    raw = _best_ms(lambda v: problem.backend.rollout_numpy(v, with_qpos=False, dtype=np.float32), u)
+    via_jax = _best_ms(jax.jit(problem.backend.sensordata), jnp.asarray(u, jnp.float32))
+    sens = jnp.asarray(problem.backend.rollout_numpy(u)[0], jnp.float32)
+    clear = _best_ms(jax.jit(lambda s: jnp.min(task.clearance(s, problem.geometry), axis=-2)), sens)
+    full = _best_ms(jax.jit(problem.evaluate), jnp.asarray(y))
+    print(
+        f"one evaluation of {num_samples} x {problem.horizon + 1} states: raw rollout {raw:.1f} ms, "
+        f"through pure_callback {via_jax:.1f} ms, clearance g {clear:.1f} ms, whole evaluate "
+        f"{full:.1f} ms ({full / raw:.2f}x raw)"
+    )
+
+
 def main() -> None:
     default = uvms.methods()["eb-mbd"]
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -70,6 +102,7 @@ def main() -> None:
         f" (compile {first.compile_s:.1f} s, once)"
     )
     print(f"ratio solve / raw  : {solve_s / raw_s:.2f}")
+    breakdown(problem, a.samples)
 
     if a.mjx:
         small = uvms.problem(backend="mjx", horizon=20)
