@@ -185,3 +185,27 @@ def test_force_discards_previous_records_only(tmp_path):
     common.prepare_out_dir(out, force=True)
     assert common.pending_seeds(out, "mbd", [0]) == [0]
     assert (out / "notes.txt").read_text() == "mine"
+
+
+def test_wilson_interval_matches_the_closed_form_and_its_edge_cases():
+    wilson_interval = common.wilson_interval
+    lo, hi = wilson_interval(22, 50)  # p = 0.44, z = 1.96: 0.444 ± 0.133
+    assert lo == pytest.approx(0.3116, abs=1e-3) and hi == pytest.approx(0.5769, abs=1e-3)
+    assert wilson_interval(0, 5)[0] == 0.0 and 0.4 < wilson_interval(0, 5)[1] < 0.45
+    assert wilson_interval(5, 5)[1] == 1.0
+    assert all(v != v for v in wilson_interval(0, 0))  # nan
+
+
+def test_table2_summary_reports_success_with_its_wilson_interval():
+    from ebmbd.experiments import table2
+
+    def rec(success, outcome):
+        return dict(
+            cost=400.0, outcome=outcome, success=success, feasible=True, final_distance=0.05, runtime_s=3.0
+        )
+
+    recs = {"eb-mbd": [rec(True, "success")] * 22 + [rec(False, "stuck outside")] * 28}
+    rows = table2.summarise(recs)
+    assert rows["eb-mbd"]["success_pct"] == pytest.approx(44.0)
+    assert rows["eb-mbd"]["stuck_outside_pct"] == pytest.approx(56.0)
+    assert "| 44 [31–58] (48) |" in table2.markdown(rows)

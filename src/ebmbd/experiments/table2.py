@@ -135,6 +135,9 @@ def summarise(recs: dict[str, list[dict]]) -> dict:
             "mean_cost": float(np.mean(cost)),
             "mean_cost_ci95": common.mean_ci(cost)[1],
             "success_pct": 100.0 * float(np.mean([r["success"] for r in rs])),
+            "success_ci95_pct": [
+                100.0 * v for v in common.wilson_interval(sum(bool(r["success"]) for r in rs), len(rs))
+            ],
             "collided_pct": 100.0 * outcomes.count("collided") / len(rs),
             "stuck_outside_pct": 100.0 * outcomes.count("stuck outside") / len(rs),
             "feasible_pct": 100.0 * float(np.mean([r["feasible"] for r in rs])),
@@ -150,7 +153,7 @@ def markdown(rows: dict) -> str:
         "Algorithm",
         "N",
         "Mean cost (paper)",
-        "Success % (paper)",
+        "Success % [95 % CI] (paper)",
         "Collided %",
         "Stuck outside %",
         "Mean final wrist distance (m)",
@@ -161,13 +164,13 @@ def markdown(rows: dict) -> str:
         if name not in rows:
             continue
         r = rows[name]
-        pc, ps, pt = PAPER[name]
+        pc, ps, pt = PAPER[name]  # the success interval is Wilson's (common.wilson_interval)
         body.append(
             [
                 LABELS[name],
                 r["trajectories"],
                 f"{r['mean_cost']:.1f} ± {r['mean_cost_ci95']:.1f} ({pc})",
-                f"{r['success_pct']:.0f} ({ps:.0f})",
+                "{:.0f} [{:.0f}–{:.0f}] ({:.0f})".format(r["success_pct"], *r["success_ci95_pct"], ps),
                 f"{r['collided_pct']:.0f}",
                 f"{r['stuck_outside_pct']:.0f}",
                 f"{r['mean_final_distance']:.3f}",
