@@ -188,7 +188,8 @@ def methods() -> dict:
     tenth of the paper's 700 x 120 x 100), so that 2 x 50 solves fit in about 5
     minutes on a 2-core CPU. Temperature λ = 2 (costs are in the hundreds and not
     normalised). Barrier: c_max = 0.1 m, κ = 0.3 (front-loaded emergence, like the
-    paper's 2D schedule), μ = 5. Chosen by short sweeps on seeds 0-5 (which
+    paper's 2D schedule), μ = 5. Chosen by short sweeps (``benchmarks/uvms_sweep.py``
+    reruns each figure below) on seeds 0-5 (which
     ``ebmbd reproduce table2`` also reports) and 50-69: with c_max >= 0.15 m the
     iterate cuts through the wall beside the window and cannot get out; with μ = 50
     or a late (κ = 1) emergence it stays outside. More samples did not help: 512
