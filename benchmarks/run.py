@@ -41,17 +41,10 @@ from ebmbd.methods.mbd import masked_softmax
 from ebmbd.noise import standard_normal
 from ebmbd.solver import _keys, run
 
+sys.path.insert(0, str(Path(__file__).parent))
+from _timing import best_time  # noqa: E402
+
 SEEDS = 50
-
-
-def _best(fn, *args, repeats: int = 3) -> float:
-    jax.block_until_ready(fn(*args))
-    best = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def cpu_peak_gflops() -> tuple[float, str]:
@@ -127,21 +120,21 @@ def profile_step(out: dict) -> None:
         w = jax.vmap(masked_softmax)(-jnp.where(jnp.isfinite(j), j, 0) / 0.01, jnp.isfinite(j))
         return jnp.einsum("sn,snhm->shm", w, y.reshape(SEEDS, -1, 70, 2))
 
-    t_eval = _best(jax.jit(problem.evaluate), y)
-    t_roll = _best(jax.jit(rollout), y)
+    t_eval = best_time(jax.jit(problem.evaluate), y)
+    t_roll = best_time(jax.jit(rollout), y)
     parts = {
-        "sampling (RNG)": _best(jax.jit(rng), key),
+        "sampling (RNG)": best_time(jax.jit(rng), key),
         "rollout (prefix-sum dynamics)": t_roll,
         "cost and constraint distance (rest of evaluate)": max(t_eval - t_roll, 0.0),
-        "softmax and weighting": _best(jax.jit(weighting), y, ev.cost, ev.constraints),
+        "softmax and weighting": best_time(jax.jit(weighting), y, ev.cost, ev.constraints),
     }
     full = jax.jit(jax.vmap(partial(run, problem, method)))
     keys = _keys(range(SEEDS))
     compiled = full.lower(keys).compile()
-    per_step = _best(compiled, keys, repeats=2) / method.num_steps
+    per_step = best_time(compiled, keys, repeats=2) / method.num_steps
     parts["loop, cost terms and overhead (remainder)"] = max(per_step - sum(parts.values()), 0.0)
     out["profile_one_step_single_device_s"] = {"total": per_step, **parts}
-    out["rng_hash_one_step_s"] = _best(jax.jit(rng_hash), key)
+    out["rng_hash_one_step_s"] = best_time(jax.jit(rng_hash), key)
     # XLA's cost analysis counts a loop body once, so count one reverse step of the whole
     # batch (sample, evaluate, update) and scale by the number of steps.
     shape = problem.decision_shape

@@ -14,8 +14,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import sys
 import time
 from functools import partial
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -24,6 +26,9 @@ import ebmbd
 from ebmbd.envs import obstacles2d
 from ebmbd.problems import TrajectoryProblem
 from ebmbd.solver import _keys, run
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _timing import best_time  # noqa: E402
 
 AUTHORS_S_PER_TRAJ = 0.744
 
@@ -45,13 +50,7 @@ def time_baseline(problem, method, seeds: int, repeats: int) -> tuple[float, flo
     t0 = time.perf_counter()
     compiled = fn.lower(keys).compile()
     compile_s = time.perf_counter() - t0
-    jax.block_until_ready(compiled(keys))
-    best = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(compiled(keys))
-        best = min(best, time.perf_counter() - t0)
-    return compile_s, best / seeds
+    return compile_s, best_time(compiled, keys, repeats=repeats) / seeds
 
 
 def time_library(problem, method, seeds: int, repeats: int) -> tuple[float, float, ebmbd.SolveResult]:

@@ -21,13 +21,18 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import sys
 import time
+from pathlib import Path
 
 import jax
 import numpy as np
 
 import ebmbd
 from ebmbd.envs import uvms
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _timing import best_time  # noqa: E402
 
 
 def raw_rollouts(problem, num_samples: int, repeats: int, seed: int = 0) -> float:
@@ -42,14 +47,8 @@ def raw_rollouts(problem, num_samples: int, repeats: int, seed: int = 0) -> floa
     return time.perf_counter() - t0
 
 
-def _best_ms(fn, *args, repeats: int = 15) -> float:
-    jax.block_until_ready(fn(*args))
-    best = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        best = min(best, time.perf_counter() - t0)
-    return 1e3 * best
+def _best_ms(fn, *args) -> float:
+    return 1e3 * best_time(fn, *args, repeats=15)
 
 
 def breakdown(problem, num_samples: int) -> None:

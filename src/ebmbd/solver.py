@@ -118,9 +118,8 @@ def run(problem, method: Method, key, diagnostics: bool = False):
     margins = aggregate_margin(ev.constraints)
     iterate_feasible = (margins[0] >= 0) & jnp.isfinite(ev.cost[0])
     use_best = ~iterate_feasible & jnp.isfinite(best_cost)
-    cheaper = iterate_feasible & jnp.isfinite(best_cost) & (ev.cost[1] < ev.cost[0])
     if method.output_rule == "lowest-cost":
-        use_best = use_best | cheaper
+        use_best = use_best | (iterate_feasible & jnp.isfinite(best_cost) & (ev.cost[1] < ev.cost[0]))
     pick = jnp.where(use_best, 1, 0)
     decision = jnp.where(use_best, best_x, final)
     cost, margin = ev.cost[pick], margins[pick]

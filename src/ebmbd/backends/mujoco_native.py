@@ -110,36 +110,25 @@ class NativeBackend:
     # -- JAX side ----------------------------------------------------------
     def rollout(self, controls: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
         """JAX-traceable rollout: (..., H, nu) -> (sensordata (..., H+1, ns), qpos (..., H+1, nq))."""
-        m = self.model
-        if controls.ndim < 2 or controls.shape[-1] != m.nu:
-            raise ValueError(f"controls must have shape (..., horizon, {m.nu}), got {controls.shape}")
-        lead, h = controls.shape[:-2], controls.shape[-2]
-        dtype = controls.dtype
-        shapes = (
-            jax.ShapeDtypeStruct((*lead, h + 1, m.nsensordata), dtype),
-            jax.ShapeDtypeStruct((*lead, h + 1, m.nq), dtype),
-        )
-
-        def host(u):
-            u = np.asarray(u)
-            batch = u.shape[:-2]
-            sens, qpos = self.rollout_numpy(u.reshape(-1, h, m.nu), dtype=dtype)
-            return sens.reshape(*batch, h + 1, m.nsensordata), qpos.reshape(*batch, h + 1, m.nq)
-
-        return jax.pure_callback(host, shapes, controls, vmap_method="expand_dims")
+        return self._callback(controls, with_qpos=True)
 
     def sensordata(self, controls: jnp.ndarray) -> jnp.ndarray:
         """Like :meth:`rollout` but only the sensordata (..., H+1, ns): no qpos is copied out."""
+        return self._callback(controls, with_qpos=False)[0]
+
+    def _callback(self, controls: jnp.ndarray, with_qpos: bool) -> tuple:
+        """``rollout_numpy`` behind ``jax.pure_callback``; leading axes flattened into one batch."""
         m = self.model
         if controls.ndim < 2 or controls.shape[-1] != m.nu:
             raise ValueError(f"controls must have shape (..., horizon, {m.nu}), got {controls.shape}")
         lead, h = controls.shape[:-2], controls.shape[-2]
         dtype = controls.dtype
-        shape = jax.ShapeDtypeStruct((*lead, h + 1, m.nsensordata), dtype)
+        widths = (m.nsensordata, m.nq) if with_qpos else (m.nsensordata,)
+        shapes = tuple(jax.ShapeDtypeStruct((*lead, h + 1, w), dtype) for w in widths)
 
         def host(u):
             u = np.asarray(u)
-            sens, _ = self.rollout_numpy(u.reshape(-1, h, m.nu), with_qpos=False, dtype=dtype)
-            return sens.reshape(*u.shape[:-2], h + 1, m.nsensordata)
+            out = self.rollout_numpy(u.reshape(-1, h, m.nu), with_qpos=with_qpos, dtype=dtype)
+            return tuple(a.reshape(*u.shape[:-2], h + 1, w) for a, w in zip(out, widths, strict=False))
 
-        return jax.pure_callback(host, shape, controls, vmap_method="expand_dims")
+        return jax.pure_callback(host, shapes, controls, vmap_method="expand_dims")

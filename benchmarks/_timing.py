@@ -1,0 +1,19 @@
+"""Shared timing helper of the benchmark scripts."""
+
+from __future__ import annotations
+
+import time
+
+import jax
+import numpy as np
+
+
+def best_time(fn, *args, repeats: int = 3) -> float:
+    """Best wall time in seconds of ``fn(*args)`` over ``repeats`` runs, after one warm-up run."""
+    jax.block_until_ready(fn(*args))
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t0)
+    return best
