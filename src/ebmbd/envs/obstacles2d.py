@@ -180,31 +180,46 @@ class CircleFieldProblem(TrajectoryProblem):
         # several times faster than cumsum; HIGHEST keeps full float32 accuracy on GPUs.
         tri = jnp.triu(jnp.ones((horizon, horizon), decisions.dtype))
         pos = jnp.matmul(jnp.stack([gain * ux, gain * uy]), tri, precision=jax.lax.Precision.HIGHEST)
-        first = jnp.ones(ux.shape[:-1] + (1,), decisions.dtype)
-        px = jnp.concatenate([x0[0] * first, x0[0] + pos[0]], axis=-1)  # (N, H+1)
-        py = jnp.concatenate([x0[1] * first, x0[1] + pos[1]], axis=-1)
+        # States x_1..x_H only, (N, H): x_0 is fixed, so its constraint value is one scalar that
+        # is folded into each minimum below (no (N, H+1) concatenation pass).
+        px, py = x0[0] + pos[0], x0[1] + pos[1]
+        sx, sy = x0[0].reshape(1, 1), x0[1].reshape(1, 1)
+
+        def over_states(per_state):
+            """min over x_0..x_H of ``per_state(x, y)``, an (N, H) or (1, 1) array."""
+            return jnp.minimum(jnp.min(per_state(px, py), axis=-1), per_state(sx, sy)[:, 0])
+
         dist = jnp.sqrt((px - tx) ** 2 + (py - ty) ** 2)
         unorm = jnp.where(moving, norm, 0.0)
-        cost = jnp.sum(dist[:, 1:-1], axis=-1) + 0.1 * jnp.sum(unorm[:, :-1], axis=-1) + 20.0 * dist[:, -1]
+        cost = jnp.sum(dist[:, :-1], axis=-1) + 0.1 * jnp.sum(unorm[:, :-1], axis=-1) + 20.0 * dist[:, -1]
         grid = info.get("sdf_grid")
         if grid is not None:
-            return Evaluation(cost, jnp.min(grid.lower_bound(px, py), axis=-1, keepdims=True))
+            return Evaluation(cost, over_states(grid.lower_bound)[:, None])
         lattice = info.get("lattice")
         if lattice is not None and not info["vector_constraint"]:
             # equal circles on a full rectangular lattice: the nearest centre is the rounded
             # coordinate in each axis (the squared distance separates), so one distance per state.
             (x_lo, dx, nx), (y_lo, dy, ny), radius = lattice
-            cx = x_lo + dx * jnp.clip(jnp.round((px - x_lo) / dx), 0, nx - 1)
-            cy = y_lo + dy * jnp.clip(jnp.round((py - y_lo) / dy), 0, ny - 1)
-            d2 = jnp.min((px - cx) ** 2 + (py - cy) ** 2, axis=-1, keepdims=True)
-            return Evaluation(cost, jnp.sqrt(d2) - radius)
+
+            def nearest_d2(x, y):
+                cx = x_lo + dx * jnp.clip(jnp.round((x - x_lo) / dx), 0, nx - 1)
+                cy = y_lo + dy * jnp.clip(jnp.round((y - y_lo) / dy), 0, ny - 1)
+                return (x - cx) ** 2 + (y - cy) ** 2
+
+            return Evaluation(cost, jnp.sqrt(over_states(nearest_d2))[:, None] - radius)
         if circles.shape[0] <= 64:  # one fused reduction per circle beats an (N, H+1, M) temporary
             d2 = jnp.stack(
-                [jnp.min((px - cx) ** 2 + (py - cy) ** 2, axis=-1) for cx, cy in info["circles"][:, :2]],
+                [
+                    over_states(lambda x, y, cx=cx, cy=cy: (x - cx) ** 2 + (y - cy) ** 2)
+                    for cx, cy in info["circles"][:, :2]
+                ],
                 axis=-1,
             )
         else:
-            d2 = jnp.min((px[..., None] - circles[:, 0]) ** 2 + (py[..., None] - circles[:, 1]) ** 2, axis=1)
+            d2 = jnp.minimum(
+                jnp.min((px[..., None] - circles[:, 0]) ** 2 + (py[..., None] - circles[:, 1]) ** 2, axis=1),
+                (sx[0] - circles[:, 0]) ** 2 + (sy[0] - circles[:, 1]) ** 2,
+            )
         per_circle = jnp.sqrt(d2) - circles[:, 2]  # (N, M)
         if info["vector_constraint"]:
             return Evaluation(cost, per_circle)
