@@ -5,7 +5,8 @@ Prints, for the native backend:
   rollouts of ``horizon + 1`` steps, repeated ``num_steps`` times);
 * the solver's steps/s for one EB-MBD solve at the same budget (same number of
   simulated steps: ``num_samples x num_steps x (horizon + 1)``);
-* their ratio, solver time / raw rollout time (1.0 means no overhead);
+* their ratio, solver time / raw rollout time (1.0 means no overhead), each the best of
+  ``--repeats`` alternating runs (solves with seeds 1, 2, ...);
 * one batch evaluation split into raw rollout, the rollout through
   ``jax.pure_callback``, the clearance g, and the whole ``evaluate``;
 and, with ``--mjx``, MJX steps/s on this machine at a small batch.
@@ -13,7 +14,7 @@ and, with ``--mjx``, MJX steps/s on this machine at a small batch.
 Usage::
 
     python benchmarks/uvms_rollout.py                  # Table II budget of ebmbd.envs.uvms.methods()
-    python benchmarks/uvms_rollout.py --samples 700 --steps 120   # the paper's budget
+    python benchmarks/uvms_rollout.py --samples 700 --steps 120 --repeats 1   # the paper's budget
 """
 
 from __future__ import annotations
@@ -78,6 +79,7 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=default.num_steps)
     p.add_argument("--horizon", type=int, default=100)
     p.add_argument("--nthread", type=int, default=os.cpu_count())
+    p.add_argument("--repeats", type=int, default=3, help="raw/solve pairs; the best of each is kept")
     p.add_argument("--mjx", action="store_true", help="also time MJX at 8 samples x horizon 20")
     a = p.parse_args()
 
@@ -90,15 +92,18 @@ def main() -> None:
         f" = {steps / 1e6:.2f} M steps"
     )
 
-    raw_s = raw_rollouts(problem, a.samples, a.steps)
-    print(f"raw mujoco.rollout : {raw_s:7.2f} s  {steps / raw_s / 1e6:.3f} M steps/s")
-
+    # Raw rollouts and solves alternate, and each figure is the best of --repeats runs, so a
+    # busy moment of the machine inflates neither side of the ratio alone.
     first = ebmbd.solve(problem, method, seed=0)  # compiles once, then runs
-    res = ebmbd.solve(problem, method, seed=1)
-    solve_s = float(res.runtime_s)
+    raw_runs, solve_runs = [], []
+    for r in range(a.repeats):
+        raw_runs.append(raw_rollouts(problem, a.samples, a.steps))
+        solve_runs.append(float(ebmbd.solve(problem, method, seed=1 + r).runtime_s))
+    raw_s, solve_s = min(raw_runs), min(solve_runs)
+    print(f"raw mujoco.rollout : {raw_s:7.2f} s  {steps / raw_s / 1e6:.3f} M steps/s  (best of {a.repeats})")
     print(
         f"EB-MBD solve       : {solve_s:7.2f} s  {steps / solve_s / 1e6:.3f} M steps/s"
-        f" (compile {first.compile_s:.1f} s, once)"
+        f" (best of {a.repeats}; compile {first.compile_s:.1f} s, once)"
     )
     print(f"ratio solve / raw  : {solve_s / raw_s:.2f}")
     breakdown(problem, a.samples)

@@ -8,6 +8,8 @@
 Starts from ``uvms.methods()["eb-mbd"]`` and replaces what the options name.
 Prints success %, wrist-inside %, mean cost, the margins and seconds per solve.
 Seeds 0-49 are the ones ``ebmbd reproduce table2`` reports; tune on others.
+The sweeps quoted in ``uvms.methods()`` ran before 2026-12-13's speed changes; rerun
+them as they were with ``EBMBD_XLA_FLAGS=0 python benchmarks/uvms_sweep.py --noise threefry ...``.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int)
     ap.add_argument("--temperature", type=float)
     ap.add_argument("--output-rule", choices=("iterate", "lowest-cost"))
+    ap.add_argument("--noise", choices=ebmbd.noise.GENERATORS)
     ap.add_argument("--adaptive", action="store_true", help="use ebmbd.AdaptiveBarrier() instead")
     a = ap.parse_args()
     start, end = (int(v) for v in a.seeds.split(":"))
@@ -48,6 +51,7 @@ def main() -> None:
             ("num_steps", a.steps),
             ("temperature", a.temperature),
             ("output_rule", a.output_rule),
+            ("noise", a.noise),
         )
         if v is not None
     }

@@ -198,12 +198,16 @@ def methods() -> dict:
     spread between seed sets. Both methods use ``output_rule="lowest-cost"``: a
     feasible iterate stopped in the window's mouth is replaced by a cheaper feasible
     sample of the last steps when there is one (45 % instead of 40 % success on seeds
-    50-69 for EB-MBD).
+    50-69 for EB-MBD). Those sweeps drew the noise with ``jax.random.normal`` and ran
+    without ``ebmbd``'s XLA flags (rerun them with ``EBMBD_XLA_FLAGS=0`` and
+    ``--noise threefry``). Both methods now use ``noise="hash"`` (``ebmbd.noise``):
+    at 128 samples threefry took about 2.8 ms of each 43 ms step, the largest
+    part of the solver's overhead over the rollouts (``benchmarks/uvms_rollout.py``).
     """
     from ebmbd.barriers import EmergingBarrier
     from ebmbd.methods import EBMBD, MBD
 
-    common = dict(num_samples=128, num_steps=60, temperature=2.0, output_rule="lowest-cost")
+    common = dict(num_samples=128, num_steps=60, temperature=2.0, output_rule="lowest-cost", noise="hash")
     return {
         "mbd": MBD(**common),
         "eb-mbd": EBMBD(**common, barrier=EmergingBarrier(c_max=0.1, kappa=0.3, mu=5.0)),
