@@ -99,7 +99,6 @@ def profile_step(out: dict) -> None:
     key = jax.random.PRNGKey(0)
     y = jax.random.normal(key, (n, 70, 2))
     ev = jax.jit(problem.evaluate)(y)
-    info = problem.info
 
     def rng(k):
         return jax.random.normal(k, (n, 70, 2))
@@ -107,12 +106,8 @@ def profile_step(out: dict) -> None:
     def rng_hash(k):
         return standard_normal(k, (n, 70, 2), "hash")
 
-    def rollout(y):
-        u = problem.actions(y)
-        sq = jnp.sum(u * u, -1)
-        norm = jnp.sqrt(jnp.where(sq > 0, sq, 1.0))
-        gain = jnp.where(sq > 0, info["step_size"] * jax.nn.sigmoid(0.1 * norm) / norm, 0.0)
-        return jnp.cumsum(gain[..., None] * u, axis=1)
+    def rollout(y):  # the evaluator's own dynamics (prefix sums as a matmul)
+        return problem.positions(y)
 
     def weighting(y, cost, cons):
         b = barrier_cost(cons, 0.1, 1.0).reshape(SEEDS, -1)
@@ -124,7 +119,7 @@ def profile_step(out: dict) -> None:
     t_roll = best_time(jax.jit(rollout), y)
     parts = {
         "sampling (RNG)": best_time(jax.jit(rng), key),
-        "rollout (prefix-sum dynamics)": t_roll,
+        "rollout (dynamics as a prefix-sum matmul)": t_roll,
         "cost and constraint distance (rest of evaluate)": max(t_eval - t_roll, 0.0),
         "softmax and weighting": best_time(jax.jit(weighting), y, ev.cost, ev.constraints),
     }

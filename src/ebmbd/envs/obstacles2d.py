@@ -164,10 +164,9 @@ class CircleFieldProblem(TrajectoryProblem):
     the number of circles.
     """
 
-    def evaluate(self, decisions: jnp.ndarray) -> Evaluation:
-        info = self.info
-        step, (tx, ty) = info["step_size"], info["target"]
-        circles = jnp.asarray(info["circles"], decisions.dtype)
+    def positions(self, decisions: jnp.ndarray):
+        """The rollout: states x_1..x_H as (N, H) arrays ``px, py``, and ‖u_t‖ as ``unorm`` (N, H)."""
+        step = self.info["step_size"]
         u = self.actions(decisions)
         ux, uy = u[..., 0], u[..., 1]
         sq = ux * ux + uy * uy
@@ -180,9 +179,16 @@ class CircleFieldProblem(TrajectoryProblem):
         # several times faster than cumsum; HIGHEST keeps full float32 accuracy on GPUs.
         tri = jnp.triu(jnp.ones((horizon, horizon), decisions.dtype))
         pos = jnp.matmul(jnp.stack([gain * ux, gain * uy]), tri, precision=jax.lax.Precision.HIGHEST)
+        return x0[0] + pos[0], x0[1] + pos[1], jnp.where(moving, norm, 0.0)
+
+    def evaluate(self, decisions: jnp.ndarray) -> Evaluation:
+        info = self.info
+        tx, ty = info["target"]
+        circles = jnp.asarray(info["circles"], decisions.dtype)
+        px, py, unorm = self.positions(decisions)
+        x0 = self.x0.astype(decisions.dtype)
         # States x_1..x_H only, (N, H): x_0 is fixed, so its constraint value is one scalar that
         # is folded into each minimum below (no (N, H+1) concatenation pass).
-        px, py = x0[0] + pos[0], x0[1] + pos[1]
         sx, sy = x0[0].reshape(1, 1), x0[1].reshape(1, 1)
 
         def over_states(per_state):
@@ -190,7 +196,6 @@ class CircleFieldProblem(TrajectoryProblem):
             return jnp.minimum(jnp.min(per_state(px, py), axis=-1), per_state(sx, sy)[:, 0])
 
         dist = jnp.sqrt((px - tx) ** 2 + (py - ty) ** 2)
-        unorm = jnp.where(moving, norm, 0.0)
         cost = jnp.sum(dist[:, :-1], axis=-1) + 0.1 * jnp.sum(unorm[:, :-1], axis=-1) + 20.0 * dist[:, -1]
         grid = info.get("sdf_grid")
         if grid is not None:
