@@ -8,7 +8,8 @@ Prints, for the native backend:
 * their ratio, solver time / raw rollout time (1.0 means no overhead), each the best of
   ``--repeats`` alternating runs (solves with seeds 1, 2, ...);
 * one batch evaluation split into raw rollout, the rollout through
-  ``jax.pure_callback``, the clearance g, and the whole ``evaluate``;
+  ``jax.pure_callback``, the clearance g, and the whole ``evaluate``, and one
+  step's noise draw with each generator of ``ebmbd.noise``;
 and, with ``--mjx``, MJX steps/s on this machine at a small batch.
 
 Usage::
@@ -24,6 +25,7 @@ import dataclasses
 import os
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import jax
@@ -31,6 +33,7 @@ import numpy as np
 
 import ebmbd
 from ebmbd.envs import uvms
+from ebmbd.noise import GENERATORS, standard_normal
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _timing import best_time  # noqa: E402
@@ -69,6 +72,15 @@ def breakdown(problem, num_samples: int) -> None:
         f"one evaluation of {num_samples} x {problem.horizon + 1} states: raw rollout {raw:.1f} ms, "
         f"through pure_callback {via_jax:.1f} ms, clearance g {clear:.1f} ms, whole evaluate "
         f"{full:.1f} ms ({full / raw:.2f}x raw)"
+    )
+    key = jax.random.PRNGKey(0)
+    draws = {
+        gen: _best_ms(jax.jit(partial(standard_normal, shape=y.shape, generator=gen)), key)
+        for gen in GENERATORS
+    }
+    print(
+        f"one step's noise, {num_samples} x {problem.horizon} x 11 normals: "
+        + ", ".join(f"{gen} {ms:.2f} ms" for gen, ms in draws.items())
     )
 
 
