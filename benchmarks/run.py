@@ -3,7 +3,7 @@
 Prints a table and writes JSON with:
 
 * 2D Table I (50 seeds, 350 samples, 100 steps, H = 70): compile time and time
-  per trajectory after compilation, for the exact circle geometry and the
+  per trajectory after compilation (the best of 3 batches), for the exact circle geometry and the
   certified SDF grid, each with the default threefry noise and with
   ``noise="hash"`` (``ebmbd.noise``), their ratios, and the Table I quality
   figures of each;
@@ -45,6 +45,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _timing import best_time  # noqa: E402
 
 SEEDS = 50
+REPEATS = 3  # timed batches per configuration; the best is reported
 
 
 def cpu_peak_gflops() -> tuple[float, str]:
@@ -69,17 +70,21 @@ def bench_2d(out: dict) -> None:
     ):
         res = ebmbd.solve_batch(problem, method, seeds=range(SEEDS))
         compile_s = res.compile_s
-        r0 = resource.getrusage(resource.RUSAGE_SELF)
-        t0 = time.perf_counter()
-        res = ebmbd.solve_batch(problem, method, seeds=range(SEEDS))
-        wall = time.perf_counter() - t0
-        r1 = resource.getrusage(resource.RUSAGE_SELF)
-        cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+        runs = []  # the best of REPEATS timed batches (the results are identical each time)
+        for _ in range(REPEATS):
+            r0 = resource.getrusage(resource.RUSAGE_SELF)
+            t0 = time.perf_counter()
+            res = ebmbd.solve_batch(problem, method, seeds=range(SEEDS))
+            wall = time.perf_counter() - t0
+            r1 = resource.getrusage(resource.RUSAGE_SELF)
+            cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+            runs.append((float(res.runtime_s[0]), cpu / (wall * (os.cpu_count() or 1))))
+        s_per_traj, utilisation = min(runs)
         fd = obstacles2d.final_distance(res.states)
         rows[label] = {
-            "s_per_traj": float(res.runtime_s[0]),
+            "s_per_traj": s_per_traj,
             "compile_s": compile_s,
-            "utilisation": cpu / (wall * (os.cpu_count() or 1)),
+            "utilisation": utilisation,
             "mean_cost": float(np.mean(res.cost)),
             "mean_final_distance": float(np.mean(fd)),
             "feasible_pct": 100 * float(np.mean(res.feasible)),

@@ -1,56 +1,49 @@
-"""The CPU set-up ``import ebmbd`` does: XLA flags appended to XLA_FLAGS, honouring the user's."""
+"""The XLA compiler options the solver compiles with (``ebmbd._devices.compiler_options``)."""
 
-import os
-
-import jax._src.xla_bridge as xla_bridge
+import jax
+import numpy as np
 import pytest
 
+import ebmbd
 from ebmbd import _devices
+from ebmbd.envs import obstacles2d
 
 
-@pytest.fixture
-def fresh_backend(monkeypatch):
-    """Pretend JAX's backend has not started yet, so configure_xla_flags acts."""
-    monkeypatch.setattr(xla_bridge, "backends_are_initialized", lambda: False)
+class _WithOptions:
+    compiler_options = {"xla_cpu_experimental_ynn_fusion_type": ""}
+
+
+def test_problem_options_are_added_to_the_cpu_defaults(monkeypatch):
     monkeypatch.delenv("EBMBD_XLA_FLAGS", raising=False)
+    monkeypatch.setattr(_devices, "_has_avx512", lambda: True)
+    assert _devices.compiler_options() == {"xla_cpu_prefer_vector_width": 512}
+    assert _devices.compiler_options(_WithOptions()) == {
+        "xla_cpu_prefer_vector_width": 512,
+        "xla_cpu_experimental_ynn_fusion_type": "",
+    }
+    monkeypatch.setattr(_devices, "_has_avx512", lambda: False)
+    assert _devices.compiler_options(_WithOptions()) == _WithOptions.compiler_options
+    assert _devices.compiler_options(object()) == {}
 
 
-def test_flags_are_appended_after_the_users(fresh_backend, monkeypatch):
-    monkeypatch.setenv("XLA_FLAGS", "--xla_dump_to=/tmp/x")
-    _devices.configure_xla_flags()
-    flags = os.environ["XLA_FLAGS"].split()
-    assert flags[0] == "--xla_dump_to=/tmp/x"
-    assert "--xla_cpu_experimental_ynn_fusion_type=" in flags
-    assert len(flags) == 1 + len(_devices.xla_cpu_flags())
-
-
-def test_a_flag_the_user_set_is_left_alone(fresh_backend, monkeypatch):
-    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_experimental_ynn_fusion_type=dot")
-    _devices.configure_xla_flags()
-    flags = os.environ["XLA_FLAGS"].split()
-    assert flags.count("--xla_cpu_experimental_ynn_fusion_type=dot") == 1
-    assert not any(f == "--xla_cpu_experimental_ynn_fusion_type=" for f in flags)
-
-
-def test_opt_out_and_bad_setting(fresh_backend, monkeypatch):
-    monkeypatch.setenv("XLA_FLAGS", "")
+def test_opt_out_and_bad_setting(monkeypatch):
     monkeypatch.setenv("EBMBD_XLA_FLAGS", "0")
-    _devices.configure_xla_flags()
-    assert os.environ["XLA_FLAGS"] == ""
+    assert _devices.compiler_options(_WithOptions()) == {}
     monkeypatch.setenv("EBMBD_XLA_FLAGS", "yes")
     with pytest.raises(ValueError, match="EBMBD_XLA_FLAGS must be 0 or 1"):
-        _devices.configure_xla_flags()
+        _devices.compiler_options()
 
 
-def test_nothing_changes_once_the_backend_runs(monkeypatch):
-    monkeypatch.setattr(xla_bridge, "backends_are_initialized", lambda: True)
-    monkeypatch.setenv("XLA_FLAGS", "")
-    _devices.configure_xla_flags()
-    assert os.environ["XLA_FLAGS"] == ""
-
-
-def test_avx512_flag_follows_the_cpu(monkeypatch):
-    monkeypatch.setattr(_devices, "_has_avx512", lambda: True)
-    assert _devices.xla_cpu_flags()["xla_cpu_prefer_vector_width"] == "512"
-    monkeypatch.setattr(_devices, "_has_avx512", lambda: False)
-    assert "xla_cpu_prefer_vector_width" not in _devices.xla_cpu_flags()
+@pytest.mark.skipif(jax.default_backend() != "cpu", reason="the options are for XLA's CPU compiler")
+def test_options_change_rounding_only():
+    """The solver compiled with and without the options agrees on a small 2D batch."""
+    problem = obstacles2d.problem(horizon=12)
+    method = ebmbd.EBMBD(num_samples=16, num_steps=4)
+    assert _devices.compiler_options(problem)  # the closed-form 2D evaluator declares options
+    with_options = ebmbd.solve_batch(problem, method, seeds=range(3))
+    ebmbd.solver._CACHE.clear()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("EBMBD_XLA_FLAGS", "0")
+        without = ebmbd.solve_batch(problem, method, seeds=range(3))
+    ebmbd.solver._CACHE.clear()
+    np.testing.assert_allclose(with_options.cost, without.cost, rtol=1e-4)

@@ -1,5 +1,5 @@
-"""CPU set-up done at ``import ebmbd``, before JAX's backend starts: one device per core,
-and two XLA CPU code-generation flags that this library's kernels run faster with."""
+"""CPU set-up: one JAX device per core (at ``import ebmbd``, before JAX's backend starts),
+and the XLA CPU compiler options the solver compiles its loop with."""
 
 import contextlib
 import os
@@ -30,18 +30,6 @@ def configure_cpu_devices() -> None:
         jax.config.update("jax_num_cpu_devices", count)
 
 
-# Measured on this project's 2-core AVX-512 machine (benchmarks/run.py, benchmarks/uvms_rollout.py):
-# the Table I batch 0.056 -> 0.047 s per trajectory, the UVMS clearance g 44 -> 31 ms per 700 x 101
-# states. Neither flag changes what is computed, only how XLA vectorises it (float32 sums may
-# associate differently, so results agree to rounding, not bit for bit).
-XLA_CPU_FLAGS = {
-    # YNNPACK fusions take reductions and small matmuls out of XLA's own loop fusions, which
-    # then write their inputs to memory first; our kernels are elementwise chains ending in them.
-    "xla_cpu_experimental_ynn_fusion_type": "",
-}
-AVX512_FLAGS = {"xla_cpu_prefer_vector_width": "512"}  # XLA emits 256-bit vectors by default
-
-
 def _has_avx512() -> bool:
     try:
         with open("/proc/cpuinfo") as f:
@@ -50,33 +38,31 @@ def _has_avx512() -> bool:
         return False
 
 
-def xla_cpu_flags() -> dict:
-    """The XLA CPU flags ``ebmbd`` adds at import (``EBMBD_XLA_FLAGS=0`` turns this off)."""
-    flags = dict(XLA_CPU_FLAGS)
-    if _has_avx512():
-        flags.update(AVX512_FLAGS)
-    return flags
+# XLA emits 256-bit vectors by default; on AVX-512 CPUs 512-bit ones run this library's
+# elementwise kernels faster (benchmarks/table1_speed.py: 0.060 -> 0.053 s per Table I
+# trajectory; the generic scan evaluator 0.134 -> 0.129 s).
+AVX512_OPTIONS = {"xla_cpu_prefer_vector_width": 512}
 
 
-def configure_xla_flags() -> None:
-    """Append :func:`xla_cpu_flags` to ``XLA_FLAGS`` unless the user set them or opted out.
+def compiler_options(problem=None) -> dict:
+    """XLA compiler options the solver compiles with (``EBMBD_XLA_FLAGS=0`` turns them off).
 
-    XLA reads ``XLA_FLAGS`` once, when JAX's backend starts, so this only takes effect if
-    ``ebmbd`` is imported before any JAX computation ran. Flags already present in
-    ``XLA_FLAGS`` are left as the user set them.
+    On a CPU: :data:`AVX512_OPTIONS` where the CPU has AVX-512, then the problem's own
+    ``compiler_options`` attribute, if it has one (evaluators that XLA compiles better with
+    other settings declare them there). They change no formula, but float32 sums may
+    associate differently, so results agree with runs without them to rounding only.
+    They apply to the solver's compiled loop only, never to the user's own JAX code.
     """
-    import jax._src.xla_bridge as xla_bridge
-
     setting = os.environ.get("EBMBD_XLA_FLAGS", "1")
     if setting not in ("0", "1"):
         raise ValueError(f"EBMBD_XLA_FLAGS must be 0 or 1, got {setting!r}")
-    if setting == "0" or xla_bridge.backends_are_initialized():
-        return
-    current = os.environ.get("XLA_FLAGS", "")
-    extra = [f"--{k}={v}" for k, v in xla_cpu_flags().items() if k not in current]
-    if extra:
-        os.environ["XLA_FLAGS"] = " ".join([current, *extra]).strip()
+    import jax
+
+    if setting == "0" or jax.default_backend() != "cpu":
+        return {}
+    options = dict(AVX512_OPTIONS) if _has_avx512() else {}
+    options.update(getattr(problem, "compiler_options", None) or {})
+    return options
 
 
-configure_xla_flags()
 configure_cpu_devices()

@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ebmbd._devices import compiler_options
 from ebmbd.barriers import aggregate_margin
 from ebmbd.methods.base import Method, feasible_mask
 from ebmbd.problems import Evaluation
@@ -197,7 +198,7 @@ def _compiled(problem, method: Method, num_seeds: int | None, diagnostics: bool)
     arg = keys if num_seeds is not None else keys[0]
     t0 = time.perf_counter()
     jitted = jax.jit(fn) if sharding is None else jax.jit(fn, in_shardings=sharding)
-    compiled = jitted.lower(arg).compile()
+    compiled = jitted.lower(arg).compile(compiler_options=compiler_options(problem) or None)
     compile_s = time.perf_counter() - t0
     _CACHE[cache_key] = (problem, compiled, sharding, batch)
     return compiled, compile_s, sharding, batch

@@ -164,6 +164,12 @@ class CircleFieldProblem(TrajectoryProblem):
     the number of circles.
     """
 
+    # Without YNNPACK fusions XLA fuses each reduction here with the elementwise code that
+    # feeds it instead of writing that code's output to memory first (benchmarks/run.py,
+    # Table I batch: 0.053 -> 0.047 s per trajectory). Generic scan evaluators run faster
+    # with them, so this is per problem (ebmbd._devices.compiler_options).
+    compiler_options = {"xla_cpu_experimental_ynn_fusion_type": ""}
+
     def positions(self, decisions: jnp.ndarray):
         """The rollout: states x_1..x_H as (N, H) arrays ``px, py``, and ‖u_t‖ as ``unorm`` (N, H)."""
         step = self.info["step_size"]

@@ -99,7 +99,7 @@ def build_problem(task: str, field_seed: int, vector: bool = False):
 
 
 def build_method(name: str, task: str):
-    """The configured method ``name`` for ``task`` (no per-task tuning but UVMS budget and output rule)."""
+    """The method ``name`` for ``task`` (no per-task tuning; on UVMS Table II budget, rule and noise)."""
     from ebmbd.barriers import AdaptiveBarrier, EmergingBarrier
     from ebmbd.methods import CEM, EBMBD, MBD, MPPI
     from ebmbd.methods.nlp import DirectNLP
@@ -108,8 +108,10 @@ def build_method(name: str, task: str):
         uvms = importlib.import_module("ebmbd.envs.uvms").methods()
         if name in uvms:
             return uvms[name]
-        ref = uvms["eb-mbd"]  # every method gets Table II's budget and output rule
-        size = dict(num_samples=ref.num_samples, num_steps=ref.num_steps, output_rule=ref.output_rule)
+        ref = uvms["eb-mbd"]  # every method gets Table II's budget, output rule and noise generator
+        size = dict(
+            num_samples=ref.num_samples, num_steps=ref.num_steps, output_rule=ref.output_rule, noise=ref.noise
+        )
         temperature = ref.temperature
     else:
         size = dict(num_samples=350, num_steps=100)
