@@ -35,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import ebmbd
+from ebmbd._devices import compiler_options
 from ebmbd.barriers import barrier_cost
 from ebmbd.envs import obstacles2d
 from ebmbd.methods.mbd import masked_softmax
@@ -120,21 +121,28 @@ def profile_step(out: dict) -> None:
         w = jax.vmap(masked_softmax)(-jnp.where(jnp.isfinite(j), j, 0) / 0.01, jnp.isfinite(j))
         return jnp.einsum("sn,snhm->shm", w, y.reshape(SEEDS, -1, 70, 2))
 
-    t_eval = best_time(jax.jit(problem.evaluate), y)
-    t_roll = best_time(jax.jit(rollout), y)
+    options = compiler_options(problem) or None  # what the solver compiles its loop with
+
+    def compiled(fn, *args):
+        return jax.jit(fn).lower(*args).compile(compiler_options=options)
+
+    t_eval = best_time(compiled(problem.evaluate, y), y)
+    t_roll = best_time(compiled(rollout, y), y)
     parts = {
-        "sampling (RNG)": best_time(jax.jit(rng), key),
+        "sampling (RNG)": best_time(compiled(rng, key), key),
         "rollout (dynamics as a prefix-sum matmul)": t_roll,
         "cost and constraint distance (rest of evaluate)": max(t_eval - t_roll, 0.0),
-        "softmax and weighting": best_time(jax.jit(weighting), y, ev.cost, ev.constraints),
+        "softmax and weighting": best_time(
+            compiled(weighting, y, ev.cost, ev.constraints), y, ev.cost, ev.constraints
+        ),
     }
-    full = jax.jit(jax.vmap(partial(run, problem, method)))
     keys = _keys(range(SEEDS))
-    compiled = full.lower(keys).compile()
-    per_step = best_time(compiled, keys, repeats=2) / method.num_steps
+    per_step = (
+        best_time(compiled(jax.vmap(partial(run, problem, method)), keys), keys, repeats=2) / method.num_steps
+    )
     parts["loop, cost terms and overhead (remainder)"] = max(per_step - sum(parts.values()), 0.0)
     out["profile_one_step_single_device_s"] = {"total": per_step, **parts}
-    out["rng_hash_one_step_s"] = best_time(jax.jit(rng_hash), key)
+    out["rng_hash_one_step_s"] = best_time(compiled(rng_hash, key), key)
     # XLA's cost analysis counts a loop body once, so count one reverse step of the whole
     # batch (sample, evaluate, update) and scale by the number of steps.
     shape = problem.decision_shape

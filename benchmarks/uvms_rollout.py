@@ -32,6 +32,7 @@ import jax
 import numpy as np
 
 import ebmbd
+from ebmbd._devices import compiler_options
 from ebmbd.envs import uvms
 from ebmbd.noise import GENERATORS, standard_normal
 
@@ -64,10 +65,16 @@ def breakdown(problem, num_samples: int) -> None:
     y = np.random.default_rng(0).normal(size=(num_samples, problem.horizon, 11)).astype(np.float32)
     u = np.asarray(problem.actions(y), np.float64)
     raw = _best_ms(lambda v: problem.backend.rollout_numpy(v, with_qpos=False, dtype=np.float32), u)
-    via_jax = _best_ms(jax.jit(problem.backend.sensordata), jnp.asarray(u, jnp.float32))
+    options = compiler_options(problem) or None  # what the solver compiles its loop with
+
+    def compiled(fn, *args):
+        return jax.jit(fn).lower(*args).compile(compiler_options=options)
+
+    yj, uj = jnp.asarray(y), jnp.asarray(u, jnp.float32)
+    via_jax = _best_ms(compiled(problem.backend.sensordata, uj), uj)
     sens = jnp.asarray(problem.backend.rollout_numpy(u)[0], jnp.float32)
-    clear = _best_ms(jax.jit(lambda s: jnp.min(task.clearance(s, problem.geometry), axis=-2)), sens)
-    full = _best_ms(jax.jit(problem.evaluate), jnp.asarray(y))
+    clear = _best_ms(compiled(lambda s: jnp.min(task.clearance(s, problem.geometry), axis=-2), sens), sens)
+    full = _best_ms(compiled(problem.evaluate, yj), yj)
     print(
         f"one evaluation of {num_samples} x {problem.horizon + 1} states: raw rollout {raw:.1f} ms, "
         f"through pure_callback {via_jax:.1f} ms, clearance g {clear:.1f} ms, whole evaluate "
@@ -75,7 +82,7 @@ def breakdown(problem, num_samples: int) -> None:
     )
     key = jax.random.PRNGKey(0)
     draws = {
-        gen: _best_ms(jax.jit(partial(standard_normal, shape=y.shape, generator=gen)), key)
+        gen: _best_ms(compiled(partial(standard_normal, shape=y.shape, generator=gen), key), key)
         for gen in GENERATORS
     }
     print(

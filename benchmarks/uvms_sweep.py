@@ -8,8 +8,9 @@
 Starts from ``uvms.methods()["eb-mbd"]`` and replaces what the options name.
 Prints success %, wrist-inside %, mean cost, the margins and seconds per solve.
 Seeds 0-49 are the ones ``ebmbd reproduce table2`` reports; tune on others.
-The sweeps quoted in ``uvms.methods()`` ran before 2026-12-13's speed changes; rerun
-them as they were with ``EBMBD_XLA_FLAGS=0 python benchmarks/uvms_sweep.py --noise threefry ...``.
+The sweeps quoted in ``uvms.methods()`` ran before 2026-12-13's speed changes (hash
+noise, compiler options); rerun them as they were with
+``EBMBD_XLA_FLAGS=0 python benchmarks/uvms_sweep.py --noise threefry ...``.
 """
 
 from __future__ import annotations

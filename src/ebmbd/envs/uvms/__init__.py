@@ -203,9 +203,9 @@ def methods() -> dict:
     feasible iterate stopped in the window's mouth is replaced by a cheaper feasible
     sample of the last steps when there is one (45 % instead of 40 % success on seeds
     50-69 for EB-MBD). Those sweeps drew the noise with ``jax.random.normal`` and ran
-    without ``ebmbd``'s XLA flags (rerun them with ``EBMBD_XLA_FLAGS=0`` and
+    without the solver's XLA compiler options (rerun them with ``EBMBD_XLA_FLAGS=0`` and
     ``--noise threefry``). Both methods now use ``noise="hash"`` (``ebmbd.noise``):
-    at 128 samples threefry took about 2.8 ms of each 43 ms step, the largest
+    at 128 samples threefry takes about 3 ms of each 42 ms step (hash: 0.2 ms), the largest
     part of the solver's overhead over the rollouts (``benchmarks/uvms_rollout.py``).
     """
     from ebmbd.barriers import EmergingBarrier
