@@ -10,6 +10,9 @@ Every problem exposes the same small protocol, which is all the solver uses:
   trajectory, shape (N, K). A sample is feasible where every g_k >= 0.
 * ``outputs(decision)``: JAX-traceable map from one decision to the arrays a
   result reports (``states``, ``actions`` or ``x``).
+* optionally ``compiler_options``: a dict of XLA options the solver's loop is
+  compiled with on a CPU, added to ``ebmbd._devices.compiler_options``'s
+  defaults (the closed-form 2D and UVMS evaluators use it; measure first).
 
 Backends (pure JAX, native MuJoCo, MJX) are alternative implementations of
 ``evaluate``/``outputs``; the algorithm never changes.
