@@ -190,10 +190,12 @@ def methods() -> dict:
 
     Budget: 128 samples x 60 steps x horizon 100 (0.78 M simulated steps a solve, a
     tenth of the paper's 700 x 120 x 100), so that 2 x 50 solves fit in about 5
-    minutes on a 2-core CPU. Temperature λ = 2 (costs are in the hundreds and not
-    normalised). Barrier: c_max = 0.1 m, κ = 0.3 (front-loaded emergence, like the
-    paper's 2D schedule), μ = 5. Chosen by short sweeps (``benchmarks/uvms_sweep.py``
-    reruns each figure below) on seeds 0-5 (which
+    minutes on a 2-core CPU. The README's Table II uses the paper's budget instead
+    (``ebmbd reproduce table2 --samples 700 --steps 120``, about 45 minutes), where
+    EB-MBD succeeds on 66 % of seeds 0-49 against 34 % at this budget.
+    Temperature λ = 2 (costs are in the hundreds and not normalised). Barrier:
+    c_max = 0.1 m, κ = 0.3 (front-loaded emergence, like the paper's 2D schedule),
+    μ = 5. Chosen by short sweeps (``benchmarks/uvms_sweep.py`` reruns each figure below) on seeds 0-5 (which
     ``ebmbd reproduce table2`` also reports) and 50-69: with c_max >= 0.15 m the
     iterate cuts through the wall beside the window and cannot get out; with μ = 50
     or a late (κ = 1) emergence it stays outside. More samples did not help: 512
