@@ -1,4 +1,4 @@
-"""Shared timing helper of the benchmark scripts."""
+"""Shared timing helpers of the benchmark scripts."""
 
 from __future__ import annotations
 
@@ -6,6 +6,8 @@ import time
 
 import jax
 import numpy as np
+
+from ebmbd._devices import compiler_options
 
 
 def best_time(fn, *args, repeats: int = 3) -> float:
@@ -17,3 +19,8 @@ def best_time(fn, *args, repeats: int = 3) -> float:
         jax.block_until_ready(fn(*args))
         best = min(best, time.perf_counter() - t0)
     return best
+
+
+def compiled_like_solver(problem, fn, *args):
+    """``fn`` jitted for ``args`` with the XLA options the solver compiles ``problem``'s loop with."""
+    return jax.jit(fn).lower(*args).compile(compiler_options=compiler_options(problem) or None)

@@ -35,7 +35,6 @@ import jax.numpy as jnp
 import numpy as np
 
 import ebmbd
-from ebmbd._devices import compiler_options
 from ebmbd.barriers import barrier_cost
 from ebmbd.envs import obstacles2d
 from ebmbd.methods.mbd import masked_softmax
@@ -43,7 +42,7 @@ from ebmbd.noise import standard_normal
 from ebmbd.solver import _keys, run
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _timing import best_time  # noqa: E402
+from _timing import best_time, compiled_like_solver  # noqa: E402
 
 SEEDS = 50
 REPEATS = 3  # timed batches per configuration; the best is reported
@@ -121,10 +120,7 @@ def profile_step(out: dict) -> None:
         w = jax.vmap(masked_softmax)(-jnp.where(jnp.isfinite(j), j, 0) / 0.01, jnp.isfinite(j))
         return jnp.einsum("sn,snhm->shm", w, y.reshape(SEEDS, -1, 70, 2))
 
-    options = compiler_options(problem) or None  # what the solver compiles its loop with
-
-    def compiled(fn, *args):
-        return jax.jit(fn).lower(*args).compile(compiler_options=options)
+    compiled = partial(compiled_like_solver, problem)  # with the solver's XLA options
 
     t_eval = best_time(compiled(problem.evaluate, y), y)
     t_roll = best_time(compiled(rollout, y), y)

@@ -32,12 +32,11 @@ import jax
 import numpy as np
 
 import ebmbd
-from ebmbd._devices import compiler_options
 from ebmbd.envs import uvms
 from ebmbd.noise import GENERATORS, standard_normal
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _timing import best_time  # noqa: E402
+from _timing import best_time, compiled_like_solver  # noqa: E402
 
 
 def raw_rollouts(problem, num_samples: int, repeats: int, seed: int = 0) -> float:
@@ -65,10 +64,7 @@ def breakdown(problem, num_samples: int) -> None:
     y = np.random.default_rng(0).normal(size=(num_samples, problem.horizon, 11)).astype(np.float32)
     u = np.asarray(problem.actions(y), np.float64)
     raw = _best_ms(lambda v: problem.backend.rollout_numpy(v, with_qpos=False, dtype=np.float32), u)
-    options = compiler_options(problem) or None  # what the solver compiles its loop with
-
-    def compiled(fn, *args):
-        return jax.jit(fn).lower(*args).compile(compiler_options=options)
+    compiled = partial(compiled_like_solver, problem)  # with the solver's XLA options
 
     yj, uj = jnp.asarray(y), jnp.asarray(u, jnp.float32)
     via_jax = _best_ms(compiled(problem.backend.sensordata, uj), uj)

@@ -2,6 +2,7 @@
 and the XLA CPU compiler options the solver compiles its loop with."""
 
 import contextlib
+import functools
 import os
 
 
@@ -30,6 +31,7 @@ def configure_cpu_devices() -> None:
         jax.config.update("jax_num_cpu_devices", count)
 
 
+@functools.cache
 def _has_avx512() -> bool:
     try:
         with open("/proc/cpuinfo") as f:
