@@ -1,8 +1,8 @@
 """UVMS rollout throughput: raw rollouts vs the EB-MBD solver, in one process.
 
 Prints, for the native backend:
-* raw ``mujoco.rollout`` steps/s (the persistent thread pool, ``num_samples``
-  rollouts of ``horizon + 1`` steps, repeated ``num_steps`` times);
+* raw ``mujoco.rollout`` steps/s (bare calls on the backend's persistent thread pool,
+  ``num_samples`` rollouts of ``horizon + 1`` steps, sensors only, repeated ``num_steps`` times);
 * the solver's steps/s for one EB-MBD solve at the same budget (same number of
   simulated steps: ``num_samples x num_steps x (horizon + 1)``);
 * their ratio, solver time / raw rollout time (1.0 means no overhead), each the best of
@@ -40,14 +40,26 @@ from _timing import best_time, compiled_like_solver  # noqa: E402
 
 
 def raw_rollouts(problem, num_samples: int, repeats: int, seed: int = 0) -> float:
-    """Seconds for ``repeats`` raw batch rollouts of ``num_samples`` random control sequences."""
+    """Seconds for ``repeats`` bare ``mujoco.rollout`` calls of ``num_samples`` random control sequences.
+
+    The backend's thread pool and ``MjData``, ``horizon + 1`` steps (as the solver runs), the
+    sensor readings only and preallocated: the least a rollout of these steps can cost.
+    """
+    be = problem.backend
     rng = np.random.default_rng(seed)
     y = rng.normal(size=(num_samples, problem.horizon, 11)).astype(np.float32)
-    u = np.asarray(problem.actions(y), dtype=np.float64)
-    problem.backend.rollout_numpy(u)  # warm up the buffers
+    ctrl = np.zeros((num_samples, problem.horizon + 1, 11))
+    ctrl[:, :-1] = np.asarray(problem.actions(y), dtype=np.float64)
+    sens = np.empty((num_samples, problem.horizon + 1, be.model.nsensordata))
+    chunk = be.chunk_size or max(1, num_samples // (4 * be.nthread))
+
+    def once():
+        be._pool.rollout(be.model, be._datas, be.initial_state, ctrl, sensordata=sens, chunk_size=chunk)
+
+    once()  # warm up
     t0 = time.perf_counter()
     for _ in range(repeats):
-        problem.backend.rollout_numpy(u)
+        once()
     return time.perf_counter() - t0
 
 

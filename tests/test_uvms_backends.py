@@ -155,7 +155,7 @@ def test_solve_batch_native_short_horizon():
     assert res.success.shape == (2,) and res.success.dtype == bool
     assert res.extras["wrist"].shape == (2, 9, 3)
     # The reported cost is that of the returned decision.
-    again = p.evaluate(jnp.asarray(res.decision))
+    again = jax.jit(p.evaluate)(jnp.asarray(res.decision))
     np.testing.assert_allclose(res.cost, again.cost, rtol=1e-5)
     # Same seed, same answer.
     single = ebmbd.solve(p, method, seed=1)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
@@ -147,11 +148,12 @@ def test_clearance_matches_mj_geom_distance(model):
     geo = task.task_geometry(model)
     d = mujoco.MjData(model)
     rng = np.random.default_rng(1)
+    clearance = jax.jit(lambda s: task.clearance(s, geo))
     compared = penetrating = 0
     for q in _random_configurations(model, geo, rng, 150):
         d.qpos[:] = q
         mujoco.mj_forward(model, d)
-        got = np.asarray(task.clearance(jnp.asarray(d.sensordata[None], jnp.float64), geo))[0]
+        got = np.asarray(clearance(jnp.asarray(d.sensordata[None], jnp.float32)))[0]
         for i, part in enumerate(task.CONSTRAINT_NAMES):
             obstacles = ["shell"] if part == "hull" else list(task.WALLS)
             ref = min(
@@ -171,6 +173,9 @@ def test_box_box_distance_matches_mujoco(model):
     geo = task.task_geometry(model)
     d = mujoco.MjData(model)
     rng = np.random.default_rng(2)
+    distance = jax.jit(
+        lambda c, r: geometry.box_box_distance(c, r, geo.hull_half, geo.shell_centre, geo.shell_half)
+    )
     errs = []
     for q in _random_configurations(model, geo, rng, 300):
         q[:3] = geo.shell_centre + rng.normal(size=3) * 0.6
@@ -178,13 +183,7 @@ def test_box_box_distance_matches_mujoco(model):
         mujoco.mj_forward(model, d)
         ref = mujoco.mj_geomDistance(model, d, model.geom("hull").id, model.geom("shell").id, 10.0, None)
         got = float(
-            geometry.box_box_distance(
-                jnp.asarray(d.geom("hull").xpos),
-                jnp.asarray(d.geom("hull").xmat.reshape(3, 3)),
-                geo.hull_half,
-                geo.shell_centre,
-                geo.shell_half,
-            )
+            distance(jnp.asarray(d.geom("hull").xpos), jnp.asarray(d.geom("hull").xmat.reshape(3, 3)))
         )
         if ref > 1e-4:
             errs.append(abs(got - ref))

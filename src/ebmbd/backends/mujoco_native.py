@@ -85,12 +85,13 @@ class NativeBackend:
         b, h, _ = controls.shape
         ctrl = np.zeros((b, h + 1, m.nu))
         ctrl[:, :h] = controls
-        key = (b, h)
+        key = (b, h, with_qpos)
         with self._lock:
             bufs = self._buffers.get(key)
             if bufs is None:
+                # The full state is recorded only when qpos is wanted (7 % of a rollout's time).
                 bufs = (
-                    np.empty((b, h + 1, self.initial_state.shape[1])),
+                    np.empty((b, h + 1, self.initial_state.shape[1])) if with_qpos else None,
                     np.empty((b, h + 1, m.nsensordata)),
                 )
                 self._buffers = {key: bufs}  # keep only the latest size

@@ -87,10 +87,6 @@ class UVMSProblem:
     and ``outputs(decision (H, 11))``.
     """
 
-    # The clearance g: XLA fuses its minima with the distance code instead of handing them to
-    # YNNPACK (35 -> 31 ms per 700 x 101 states); see ebmbd._devices.compiler_options.
-    compiler_options = {"xla_cpu_experimental_ynn_fusion_type": ""}
-
     backend: object
     geometry: task.TaskGeometry
     horizon: int

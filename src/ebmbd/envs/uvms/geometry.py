@@ -13,7 +13,11 @@ distance between a line segment and an axis-aligned box, computed exactly.
 Every primitive also has a structure-of-arrays form (``*_soa``, one array per
 coordinate), which the task uses: XLA fuses elementwise code on separate
 coordinate arrays into vectorised loops several times faster than code that
-slices a trailing axis of 3.
+slices a trailing axis of 3. The task's obstacle boxes and the hull's edges are
+unrolled in Python, one elementwise pass each with the box as constants, on flat
+arrays of states: g for 700 x 101 states takes 9 ms instead of 33 ms with boxes on
+a trailing axis (``benchmarks/uvms_rollout.py``), at the price of a larger XLA
+program (a UVMS solve compiles in about 20 s instead of 4 s).
 
 Exterior distances are exact (up to float32 rounding). Inside contact the value
 is minus the penetration depth of the segment (the smallest translation that
@@ -25,6 +29,7 @@ inside value is the most negative corner or edge SDF (a penetration measure).
 from __future__ import annotations
 
 import itertools
+from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
@@ -59,33 +64,64 @@ def segment_box_distance(a: jnp.ndarray, b: jnp.ndarray, half: jnp.ndarray) -> j
     enters the box the value is minus the penetration depth (separating axes).
     """
     a, b, half = jnp.broadcast_arrays(a, b, half)
+    start = [a[..., i] for i in range(3)]
     return _segment_box_soa(
-        [a[..., i] for i in range(3)], [b[..., i] for i in range(3)], [half[..., i] for i in range(3)]
+        start, direction([b[..., i] - start[i] for i in range(3)]), [half[..., i] for i in range(3)]
     )
 
 
-def _segment_box_soa(a: list, b: list, h: list) -> jnp.ndarray:
+class Direction(NamedTuple):
+    """The terms of a segment direction d = b - a that do not depend on the box.
+
+    A capsule is measured against several walls, and four edges of a box share each
+    direction, so these are computed once per direction (:func:`direction`).
+    """
+
+    d: list  # 3 arrays, d's coordinates
+    nonzero: list  # |d_i| > 0
+    inverse: list  # 1 / d_i (1 where d_i = 0)
+    cross: tuple  # the separating axes d x e_k, 3 x 3 (0.0 for the structural zeros)
+    cross_ok: list  # |d x e_k| > 0
+    cross_inverse_norm: list  # 1 / |d x e_k| (0 where it is 0)
+
+
+def direction(d: list) -> Direction:
+    """:class:`Direction` of segment directions given as 3 arrays of one shape."""
+    nonzero = [jnp.abs(di) > 1e-12 for di in d]
+    inverse = [1.0 / jnp.where(nz, di, 1.0) for nz, di in zip(nonzero, d, strict=True)]
+    cross = ((0.0, d[2], -d[1]), (-d[2], 0.0, d[0]), (d[1], -d[0], 0.0))
+    ok, inv_norm = [], []
+    for axis in cross:
+        norm = jnp.sqrt(sum(jnp.square(c) for c in axis if not isinstance(c, float)))
+        ok.append(norm > 1e-9)
+        inv_norm.append(jnp.where(ok[-1], 1.0 / jnp.where(ok[-1], norm, 1.0), 0.0))
+    return Direction(list(d), nonzero, inverse, cross, ok, inv_norm)
+
+
+def _segment_box_soa(a: list, seg: Direction, h: list) -> jnp.ndarray:
     """:func:`segment_box_distance` on coordinates given as 3 separate arrays each.
+
+    Args:
+        a: the segments' start points in the box frame, 3 arrays.
+        seg: their directions b - a (:func:`direction`).
+        h: the box half sizes, 3 arrays or floats.
 
     Structure of arrays: every operation is elementwise on (...,) arrays, which XLA
     fuses into one vectorised loop (about 10 times faster than a trailing axis of 3).
     """
-    a, b, h = (jnp.broadcast_arrays(*a, *b, *h)[3 * j : 3 * j + 3] for j in range(3))
-    d = [b[i] - a[i] for i in range(3)]
-    nz = [jnp.abs(d[i]) > 1e-12 for i in range(3)]
-    inv = [1.0 / jnp.where(nz[i], d[i], 1.0) for i in range(3)]
+    d, nz, inv = seg.d, seg.nonzero, seg.inverse
     t_p = [jnp.where(nz[i], (h[i] - a[i]) * inv[i], 0.0) for i in range(3)]
     t_m = [jnp.where(nz[i], (-h[i] - a[i]) * inv[i], 0.0) for i in range(3)]
-    zero = jnp.zeros_like(d[0])
+    zero = jnp.zeros_like(a[0] + d[0])
     one = zero + 1.0
     lo, hi = zero, one
     # The ends 0 and 1 need no slope test: lo = 0, hi = 1 already bound the interval, and
     # if f'(0) >= 0 (f'(1) < 0) the closed form below clips to that end by convexity.
     for k in [jnp.clip(t, 0.0, 1.0) for t in t_p + t_m]:
-        slope = zero  # f'(k) / 2
+        slope = zero  # f'(k) / 2 = Σ_i (x_i - clip(x_i, -h_i, h_i)) d_i
         for i in range(3):
             x = a[i] + k * d[i]
-            slope = slope + jnp.maximum(jnp.abs(x) - h[i], 0.0) * jnp.sign(x) * d[i]
+            slope = slope + (x - jnp.clip(x, -h[i], h[i])) * d[i]
         lo = jnp.where(slope < 0, jnp.maximum(lo, k), lo)
         hi = jnp.where(slope >= 0, jnp.minimum(hi, k), hi)
     hi = jnp.maximum(hi, lo)
@@ -119,16 +155,15 @@ def _segment_box_soa(a: list, b: list, h: list) -> jnp.ndarray:
     # of a segment and a box (the 3 face normals and the 3 cross products d x e_k). It tells
     # how far the segment must move to get out (for an arm link through a wall next to the
     # window: the distance to the window's edge), so it grows smoothly with the penetration.
-    depth = [jnp.minimum(jnp.maximum(a[i], b[i]) + h[i], h[i] - jnp.minimum(a[i], b[i])) for i in range(3)]
-    for axis in ((0.0, d[2], -d[1]), (-d[2], 0.0, d[0]), (d[1], -d[0], 0.0)):
-        norm = jnp.sqrt(sum(jnp.square(c) for c in axis if not isinstance(c, float)))
-        ok = norm > 1e-9
+    b = [a[i] + d[i] for i in range(3)]
+    penetration = None
+    for i in range(3):
+        depth = jnp.minimum(jnp.maximum(a[i], b[i]) + h[i], h[i] - jnp.minimum(a[i], b[i]))
+        penetration = depth if penetration is None else jnp.minimum(penetration, depth)
+    for axis, ok, inv_norm in zip(seg.cross, seg.cross_ok, seg.cross_inverse_norm, strict=True):
         radius = sum(h[i] * jnp.abs(axis[i]) for i in range(3) if not isinstance(axis[i], float))
         proj = sum(a[i] * axis[i] for i in range(3) if not isinstance(axis[i], float))
-        depth.append(jnp.where(ok, (radius - jnp.abs(proj)) / jnp.where(ok, norm, 1.0), jnp.inf))
-    penetration = jnp.minimum(jnp.minimum(depth[0], depth[1]), depth[2])
-    for extra in depth[3:]:
-        penetration = jnp.minimum(penetration, extra)
+        penetration = jnp.minimum(penetration, jnp.where(ok, (radius - jnp.abs(proj)) * inv_norm, jnp.inf))
     return jnp.where(outside > 0, outside, -jnp.maximum(penetration, 0.0))
 
 
@@ -151,20 +186,26 @@ def capsule_box_distance(
 def capsule_boxes_distance(
     centre: list, axis: list, half_length: float, radius: float, box_centre: np.ndarray, box_half: np.ndarray
 ) -> jnp.ndarray:
-    """Signed distance of capsules to each of W static axis-aligned boxes, structure of arrays.
+    """Signed distance of capsules to the nearest of W static axis-aligned boxes, structure of arrays.
 
     Args:
         centre, axis: 3 arrays each (one per world coordinate), all of one shape (...).
         half_length, radius: the capsule's.
         box_centre, box_half: (W, 3) the boxes.
     Returns:
-        (..., W) the distances, the same numbers as :func:`capsule_box_distance`.
+        (...,) the minimum over the boxes of :func:`capsule_box_distance`.
+
+    One elementwise pass per box with its centre and sizes as constants, on arrays of the
+    capsules' shape (no trailing axis of W, which XLA vectorises poorly); the terms of the
+    capsule's direction are shared by every box.
     """
-    dt = centre[0].dtype
-    bc = [jnp.asarray(box_centre[:, i], dt) for i in range(3)]
-    a = [centre[i][..., None] - half_length * axis[i][..., None] - bc[i] for i in range(3)]
-    b = [centre[i][..., None] + half_length * axis[i][..., None] - bc[i] for i in range(3)]
-    return _segment_box_soa(a, b, [jnp.asarray(box_half[:, i], dt) for i in range(3)]) - radius
+    seg = direction([2.0 * half_length * axis[i] for i in range(3)])
+    start = [centre[i] - half_length * axis[i] for i in range(3)]
+    dist = None
+    for bc, bh in zip(np.asarray(box_centre, float), np.asarray(box_half, float), strict=True):
+        d = _segment_box_soa([start[i] - bc[i] for i in range(3)], seg, [float(x) for x in bh])
+        dist = d if dist is None else jnp.minimum(dist, d)
+    return dist - radius
 
 
 def box_corners(half: np.ndarray) -> np.ndarray:
@@ -204,31 +245,27 @@ def box_box_distance(
 
 def box_box_distance_soa(c: list, r: list, half: np.ndarray, box_centre: np.ndarray, box_half: np.ndarray):
     """:func:`box_box_distance` on a structure of arrays: ``c`` is 3 arrays (...,), ``r`` 3 x 3 of them."""
-    dt = c[0].dtype
-    c = [ci[..., None] for ci in c]
-    r = [[rij[..., None] for rij in row] for row in r]
     bc = np.asarray(box_centre, np.float64)
-    # Edges of the moving box, in the static box frame: c + R s - box_centre, (..., 12) per coordinate.
-    s, e = box_edges(half)
-
-    def world(pts, i):
-        return c[i] - bc[i] + sum(r[i][j] * jnp.asarray(pts[:, j], dt) for j in range(3))
-
-    d1 = _segment_box_soa(
-        [world(s, i) for i in range(3)],
-        [world(e, i) for i in range(3)],
-        [jnp.asarray(box_half[i], dt) for i in range(3)],
-    )
+    box_h = [float(x) for x in box_half]
+    starts, ends = box_edges(half)
+    # Edges of the moving box, in the static box frame: start c + R s - box_centre, direction
+    # R (e - s) = 2 h_j R[:, j] for an edge along the box's axis j (4 edges share it).
+    directions = [direction([2.0 * float(half[j]) * r[i][j] for i in range(3)]) for j in range(3)]
+    dist = None
+    for s, e in zip(starts, ends, strict=True):
+        along = int(np.flatnonzero(e != s)[0])
+        start = [c[i] - bc[i] + sum(r[i][j] * float(s[j]) for j in range(3)) for i in range(3)]
+        d = _segment_box_soa(start, directions[along], box_h)
+        dist = d if dist is None else jnp.minimum(dist, d)
     # Corners of the static box, in the moving box frame: R^T (p - c). Every closest pair not
     # involving an edge of the moving box involves a corner of the static box (corner to face).
-    corners = box_corners(box_half) + bc
-    q = [
-        jnp.abs(sum(r[i][j] * (jnp.asarray(corners[:, i], dt) - c[i]) for i in range(3))) - half[j]
-        for j in range(3)
-    ]
-    outside = jnp.sqrt(sum(jnp.maximum(qj, 0.0) ** 2 for qj in q))
-    d2 = outside + jnp.minimum(jnp.maximum(jnp.maximum(q[0], q[1]), q[2]), 0.0)
-    return jnp.minimum(jnp.min(d1, axis=-1), jnp.min(d2, axis=-1))
+    for p in box_corners(box_half) + bc:
+        q = [
+            jnp.abs(sum(r[i][j] * (float(p[i]) - c[i]) for i in range(3))) - float(half[j]) for j in range(3)
+        ]
+        outside = jnp.sqrt(sum(jnp.maximum(qj, 0.0) ** 2 for qj in q))
+        dist = jnp.minimum(dist, outside + jnp.minimum(jnp.maximum(jnp.maximum(q[0], q[1]), q[2]), 0.0))
+    return dist
 
 
 def quat_to_mat(q: jnp.ndarray) -> jnp.ndarray:

@@ -116,7 +116,8 @@ def clearance(sens: jnp.ndarray, geo: TaskGeometry) -> jnp.ndarray:
     on its distance to the walls, exact unless a hull corner enters the
     window, which is smaller than the hull); the capsules against each wall.
     """
-    coords = jnp.moveaxis(sens, -1, 0)  # (ns, ..., T): one contiguous array per reading
+    # One flat array per reading: XLA vectorises elementwise code on them well.
+    coords = jnp.moveaxis(sens, -1, 0).reshape(sens.shape[-1], -1)
 
     def reading(name: str) -> list:
         start, size = geo.slices[name]
@@ -130,20 +131,17 @@ def clearance(sens: jnp.ndarray, geo: TaskGeometry) -> jnp.ndarray:
         geo.shell_half,
     )
     caps = [
-        jnp.min(
-            geometry.capsule_boxes_distance(
-                reading(f"{c}_pos"),
-                reading(f"{c}_axis"),
-                float(geo.capsule_half_length[i]),
-                float(geo.capsule_radius[i]),
-                geo.wall_centre,
-                geo.wall_half,
-            ),
-            axis=-1,
+        geometry.capsule_boxes_distance(
+            reading(f"{c}_pos"),
+            reading(f"{c}_axis"),
+            float(geo.capsule_half_length[i]),
+            float(geo.capsule_radius[i]),
+            geo.wall_centre,
+            geo.wall_half,
         )
         for i, c in enumerate(CAPSULES)
     ]
-    return jnp.stack([hull, *caps], axis=-1)
+    return jnp.stack([hull, *caps], axis=-1).reshape(*sens.shape[:-1], len(CONSTRAINT_NAMES))
 
 
 def _norm(v: jnp.ndarray) -> jnp.ndarray:
