@@ -1,4 +1,4 @@
-"""Benchmark harness: ``python benchmarks/run.py [--out benchmarks/results.json] [--skip-uvms]``.
+"""Benchmark harness: ``python benchmarks/run.py [--out benchmarks/results.json] [--uvms paper|fast|skip]``.
 
 Prints a table and writes JSON with:
 
@@ -13,8 +13,9 @@ Prints a table and writes JSON with:
 * FLOPs per trajectory from XLA's cost analysis against this machine's peak,
   and both cores' utilisation (process CPU time / (wall time x cores));
 * UVMS: the report of ``benchmarks/uvms_rollout.py``: raw ``mujoco.rollout``
-  steps/s on the UVMS model, the solver's steps/s at the Table II budget of
-  ``envs.uvms.methods()``, and their ratio.
+  steps/s on the UVMS model, the solver's steps/s and their ratio, at Table II's
+  budget (the paper's 700 x 120 x 100, the best of 2; ``--uvms fast``: the 128 x 60 x 100
+  of ``envs.uvms.methods()``, the best of 3).
 """
 
 from __future__ import annotations
@@ -162,20 +163,33 @@ def profile_step(out: dict) -> None:
     }
 
 
-def bench_uvms(out: dict) -> None:
-    """Runs ``benchmarks/uvms_rollout.py`` (native backend at the Table II budget) and keeps its report."""
+UVMS_BUDGETS = {"paper": ["--samples", "700", "--steps", "120", "--repeats", "2"], "fast": []}
+
+
+def bench_uvms(out: dict, budget: str) -> None:
+    """Runs ``benchmarks/uvms_rollout.py`` (native backend) at ``budget`` and keeps its report."""
     import subprocess
 
     script = Path(__file__).parent / "uvms_rollout.py"
-    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True)
+    cmd = [sys.executable, str(script), *UVMS_BUDGETS[budget]]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
     lines = [ln for ln in proc.stdout.splitlines() if ln.strip()]
-    out["uvms"] = {"returncode": proc.returncode, "report": lines or proc.stderr.splitlines()[-5:]}
+    out["uvms"] = {
+        "budget": budget,
+        "returncode": proc.returncode,
+        "report": lines or proc.stderr.splitlines()[-5:],
+    }
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description="ebmbd benchmark harness")
     ap.add_argument("--out", default="benchmarks/results.json")
-    ap.add_argument("--skip-uvms", action="store_true")
+    ap.add_argument(
+        "--uvms",
+        choices=[*UVMS_BUDGETS, "skip"],
+        default="paper",
+        help="UVMS budget: the paper's (Table II's, about 4 minutes), uvms.methods()'s fast one, or skip",
+    )
     args = ap.parse_args()
     out: dict = {
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
@@ -184,8 +198,8 @@ def main() -> None:
     }
     bench_2d(out)
     profile_step(out)
-    if not args.skip_uvms:
-        bench_uvms(out)
+    if args.uvms != "skip":
+        bench_uvms(out, args.uvms)
     print(f"machine: {out['machine']}; JAX {out['jax']}; devices {len(out['devices'])}")
     print("\n2D Table I, 50 seeds, EB-MBD (authors' code: 0.744 s/trajectory on this machine size)")
     print(
@@ -215,7 +229,7 @@ def main() -> None:
         f"{100 * f['fraction_of_peak']:.1f} %"
     )
     if "uvms" in out:
-        print("\nUVMS (benchmarks/uvms_rollout.py):")
+        print(f"\nUVMS (benchmarks/uvms_rollout.py, {out['uvms']['budget']} budget):")
         print("\n".join("  " + ln for ln in out["uvms"]["report"]))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1))

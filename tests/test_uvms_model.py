@@ -215,6 +215,27 @@ def test_task_is_feasible_and_start_is_clear(model):
     assert 0.03 < float(jnp.min(task.clearance(s, geo))) < 0.045
 
 
+def test_capsule_against_all_walls_is_the_minimum_over_walls(model):
+    """The unrolled per-wall pass equals the minimum of per-wall capsule distances, penetrating ones too."""
+    geo = task.task_geometry(model)
+    rng = np.random.default_rng(3)
+    centre = geo.box_centre + rng.uniform(-0.35, 0.35, (500, 3))
+    axis = rng.normal(size=(500, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    hl, r = float(geo.capsule_half_length[2]), float(geo.capsule_radius[2])
+    c, a = jnp.asarray(centre, jnp.float32), jnp.asarray(axis, jnp.float32)
+    got = geometry.capsule_boxes_distance(
+        [c[:, i] for i in range(3)], [a[:, i] for i in range(3)], hl, r, geo.wall_centre, geo.wall_half
+    )
+    per_wall = [
+        geometry.capsule_box_distance(c, a, hl, r, jnp.asarray(bc, jnp.float32), jnp.asarray(bh, jnp.float32))
+        for bc, bh in zip(geo.wall_centre, geo.wall_half, strict=True)
+    ]
+    ref = np.min(np.stack([np.asarray(d) for d in per_wall]), axis=0)
+    assert (ref < 0).sum() > 50 and (ref > 0).sum() > 50  # both penetrating and clear capsules
+    np.testing.assert_allclose(np.asarray(got), ref, atol=1e-6)
+
+
 def test_penetration_depth_points_to_the_way_out():
     """A link through a thin plate: minus the distance to slide out past the nearest edge."""
     half = jnp.array([0.01, 0.075, 0.05])

@@ -12,7 +12,7 @@ Every problem exposes the same small protocol, which is all the solver uses:
   result reports (``states``, ``actions`` or ``x``).
 * optionally ``compiler_options``: a dict of XLA options the solver's loop is
   compiled with on a CPU, added to ``ebmbd._devices.compiler_options``'s
-  defaults (the closed-form 2D and UVMS evaluators use it; measure first).
+  defaults (the closed-form 2D evaluator uses it; measure first).
 
 Backends (pure JAX, native MuJoCo, MJX) are alternative implementations of
 ``evaluate``/``outputs``; the algorithm never changes.
