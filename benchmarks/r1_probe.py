@@ -4,6 +4,9 @@
 
 For each configuration: feasible %, mean cost, the sorted output margins, and
 whether any sample of any step was feasible (``history.feasible_fraction``).
+First it prints the cost and margin of standing still (u = 0 at every step): the
+start (-1, -2) is the point where the circles at (-2, -2) and (0, -2) touch, so
+g(x_0) = 0 and every state of that trajectory has margin exactly 0.
 """
 
 from __future__ import annotations
@@ -43,6 +46,10 @@ def main() -> None:
     ap.add_argument("--only", default="default,big,sum,mu10,authors-figure")
     a = ap.parse_args()
     table = configs()
+    r1 = obstacles2d.problem(radius=1.0)
+    still = r1.evaluate(np.zeros((1, *r1.decision_shape)))
+    cost, margin = float(still.cost[0]), float(np.min(still.constraints))
+    print(f"standing still (u = 0): cost {cost:.1f}, margin {margin:.4f}", flush=True)
     for name in a.only.split(","):
         problem, method = table[name]
         res = ebmbd.solve_batch(problem, method, seeds=range(a.seeds))

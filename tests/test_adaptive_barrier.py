@@ -92,11 +92,41 @@ def test_update_is_jittable_and_handles_nan_and_no_constraints():
         {"min_alive": 1.0},
         {"mu_decay_closed": -1.0},
         {"aggregation": "max"},
+        {"spread_floor": -0.5},
     ],
 )
 def test_bad_parameters_raise(kwargs):
     with pytest.raises(ValueError):
         AdaptiveBarrier(**kwargs)
+
+
+def test_linear_close_must_be_a_bool():
+    with pytest.raises(TypeError, match="linear_close"):
+        AdaptiveBarrier(linear_close=1)
+
+
+def test_spread_floor_sets_c_max_when_every_first_sample_is_clear():
+    clear = _cons(np.linspace(0.2, 0.6, 101))  # all alive at c = 0: the quantile alone gives c_max = 0
+    sigma = float(np.std(np.linspace(0.2, 0.6, 101)))
+    plain = AdaptiveBarrier().update(AdaptiveBarrier().init_state(S), 0, S, clear, jnp.float32(1.0))
+    assert float(plain.c_max) == 0.0 and float(plain.offset) == 0.0
+    b = AdaptiveBarrier(spread_floor=2.0)
+    st = b.update(b.init_state(S), 0, S, clear, jnp.float32(1.0))
+    assert float(st.c_max) == pytest.approx(2.0 * sigma, rel=1e-4)
+
+
+def test_linear_close_caps_each_tightening_step():
+    healthy = _cons(np.linspace(0.0, 1.0, 100))  # every sample feasible: c_req = 0
+    c_max = jnp.float32(1.0)
+    st = AdaptiveState(jnp.float32(0.5), jnp.float32(1.0), c_max)
+    free = AdaptiveBarrier(close_at=1.0, envelope_power=1.0, min_alive=0.0)
+    capped = AdaptiveBarrier(close_at=1.0, envelope_power=1.0, min_alive=0.0, linear_close=True)
+    sigma = float(np.std(np.linspace(0.0, 1.0, 100)))
+    assert float(free.update(st, 5, S, healthy, jnp.float32(1.0)).offset) == pytest.approx(
+        0.5 - sigma, abs=1e-6
+    )
+    nxt = capped.update(st, 5, S, healthy, jnp.float32(1.0))
+    assert float(nxt.offset) == pytest.approx(0.5 - 1.0 / S, abs=1e-6)  # c_max / (close_at S) per step
 
 
 def _annulus_problem():

@@ -169,17 +169,26 @@ class AdaptiveBarrier(Barrier):
 
     1. **Calibration (k = 0).** Nothing is measured yet, so c = ``CALIBRATION_OFFSET``
        (every finite sample alive: a plain MBD step). Then
-       c_max = max(0, -Q_{1-ρ₀}(g)), the smallest offset at which a fraction
-       ρ₀ = ``initial_alive`` of the samples is alive. This replaces the tuned c_max.
+       c_max = max(-Q_{1-ρ₀}(g), β σ_g): the smallest offset at which a fraction
+       ρ₀ = ``initial_alive`` of the samples is alive, or, if larger, β = ``spread_floor``
+       standard deviations σ_g of the first margins (β = 0 by default). This replaces
+       the tuned c_max. Where every first sample is clear (the UVMS task) the quantile
+       gives c_max = 0, a barrier that is hard from the first step, and the iterate
+       stays outside the box; ``spread_floor`` with ``linear_close`` (below) is the
+       option for such tasks (``benchmarks/adaptive_uvms_variants.py`` measures it:
+       it lets EB-MBD into the box, but on 2D random fields the linear cap costs
+       feasibility, so neither is a default).
     2. **Offset.** c_req = max(0, -Q_{1-ρ}(g)) is the offset that keeps a fraction
        ρ = ``target_alive`` alive, c_floor the same for ρ_min = ``min_alive``. Then
 
            c_{k+1} = max(c_floor, min(e_{k+1}, max(c_req, c_k - Δ_max))),
 
-       with Δ_max = ``max_rate`` · σ_g (σ_g the std of g over the samples) and the
-       closing envelope e_k = c_max · max(0, 1 - p_k / p_close)^2 (p_close =
-       ``close_at``). So c tightens down to c_req while more than ρ are alive (at
-       most Δ_max per step), is pushed on by the envelope when the samples lag,
+       with Δ_max = min(``max_rate`` · σ_g, c_max / (p_close S)) (σ_g the std of g over
+       the samples; the second term, with ``linear_close``, keeps c from closing faster
+       than a linear schedule would; off by default) and the closing envelope
+       e_k = c_max · max(0, 1 - p_k / p_close)^2 (p_close = ``close_at``). So c tightens
+       down to c_req while more than ρ are alive (at most Δ_max per step, so with
+       every sample alive c follows the envelope), is pushed on by the envelope when the samples lag,
        and backs off (rises) when fewer than ρ_min would survive. For p >= p_close
        ``params`` returns c_s = 0 exactly: the last steps run on the true constraint.
     3. **Hardness.** log μ_{k+1} = log μ_k + ``mu_gain`` when the samples lag
@@ -214,6 +223,8 @@ class AdaptiveBarrier(Barrier):
         initial_alive: ρ₀, the alive fraction that sets c_max after step 0.
         close_at: p_close, progress from which c = 0.
         max_rate: largest tightening per step, in units of σ_g.
+        spread_floor: β, c_max is at least β σ_g of the first step's margins (0: the quantile alone).
+        linear_close: also cap the tightening per step at c_max / (close_at S).
         mu: μ₀, the initial (and smallest) hardness.
         mu_gain: step of the log-μ controller per reverse step.
         mu_range: μ stays within [μ₀, μ₀ · mu_range].
@@ -227,6 +238,8 @@ class AdaptiveBarrier(Barrier):
     initial_alive: float = 0.9
     close_at: float = 0.9
     max_rate: float = 1.0
+    spread_floor: float = 0.0
+    linear_close: bool = False
     mu: float = 1.0
     mu_gain: float = 0.05
     mu_range: float = 100.0
@@ -244,6 +257,10 @@ class AdaptiveBarrier(Barrier):
             raise ValueError(f"close_at must be in (0, 1], got {self.close_at}; the progress where c = 0")
         if not self.max_rate > 0:
             raise ValueError(f"max_rate must be > 0, got {self.max_rate}")
+        if not self.spread_floor >= 0:
+            raise ValueError(f"spread_floor must be >= 0, got {self.spread_floor}; 0 turns the floor off")
+        if not isinstance(self.linear_close, bool):
+            raise TypeError(f"linear_close must be True or False, got {self.linear_close!r}")
         if not self.mu > 0:
             raise ValueError(f"mu must be > 0, got {self.mu}; it is the initial barrier hardness")
         if not self.mu_gain >= 0:
@@ -274,17 +291,20 @@ class AdaptiveBarrier(Barrier):
         g = aggregate_margin(constraints)
         g = jnp.where(jnp.isnan(g), -jnp.inf, g)
         first = jnp.asarray(k) == 0
-        c_cal = jnp.maximum(0.0, -_finite_quantile(g, 1.0 - self.initial_alive))
-        c_cal = jnp.where(jnp.isfinite(c_cal), c_cal, 0.0)
-        c_max = jnp.where(first, c_cal, state.c_max)
-        c_now = jnp.where(first, c_max, state.offset)
-        c_req = jnp.maximum(0.0, -_finite_quantile(g, 1.0 - self.target_alive))
         finite = jnp.isfinite(g)
         n = jnp.maximum(jnp.sum(finite), 1)
         gf = jnp.where(finite, g, 0.0)
         mean = jnp.sum(gf) / n
         sigma_g = jnp.sqrt(jnp.sum(jnp.where(finite, (gf - mean) ** 2, 0.0)) / n)
-        tightened = c_now - self.max_rate * sigma_g
+        c_cal = jnp.maximum(self.spread_floor * sigma_g, -_finite_quantile(g, 1.0 - self.initial_alive))
+        c_cal = jnp.where(jnp.isfinite(c_cal), c_cal, 0.0)
+        c_max = jnp.where(first, c_cal, state.c_max)
+        c_now = jnp.where(first, c_max, state.offset)
+        c_req = jnp.maximum(0.0, -_finite_quantile(g, 1.0 - self.target_alive))
+        rate = self.max_rate * sigma_g
+        if self.linear_close:
+            rate = jnp.minimum(rate, c_max / (self.close_at * num_steps))
+        tightened = c_now - rate
         c_next = jnp.minimum(self.envelope(c_max, k + 1, num_steps), jnp.maximum(c_req, tightened))
         c_floor = jnp.maximum(0.0, -_finite_quantile(g, 1.0 - self.min_alive))
         c_floor = jnp.where(jnp.isfinite(c_floor), c_floor, 0.0)  # every sample NaN: no back-off

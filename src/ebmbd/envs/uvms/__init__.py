@@ -187,8 +187,8 @@ def methods() -> dict:
     Budget: 128 samples x 60 steps x horizon 100 (0.78 M simulated steps a solve, a
     tenth of the paper's 700 x 120 x 100), so that 2 x 50 solves fit in about 5
     minutes on a 2-core CPU. The README's Table II uses the paper's budget instead
-    (``ebmbd reproduce table2 --samples 700 --steps 120``, about 45 minutes), where
-    EB-MBD succeeds on 66 % of seeds 0-49 against 34 % at this budget.
+    (``ebmbd reproduce table2 --samples 700 --steps 120``, about 40 minutes), where
+    EB-MBD succeeds on 64 % of seeds 0-49 against 26 % at this budget.
     Temperature λ = 2 (costs are in the hundreds and not normalised). Barrier:
     c_max = 0.1 m, κ = 0.3 (front-loaded emergence, like the paper's 2D schedule),
     μ = 5. Chosen by short sweeps (``benchmarks/uvms_sweep.py`` reruns each figure below) on seeds 0-5 (which
@@ -203,7 +203,7 @@ def methods() -> dict:
     50-69 for EB-MBD). Those sweeps drew the noise with ``jax.random.normal`` and ran
     without the solver's XLA compiler options (rerun them with ``EBMBD_XLA_FLAGS=0`` and
     ``--noise threefry``). Both methods now use ``noise="hash"`` (``ebmbd.noise``):
-    at 128 samples threefry takes about 3 ms of each 42 ms step (hash: 0.2 ms), the largest
+    at 128 samples threefry takes about 3 ms of each 36 ms step (hash: 0.3 ms), the largest
     part of the solver's overhead over the rollouts (``benchmarks/uvms_rollout.py``).
     """
     from ebmbd.barriers import EmergingBarrier
