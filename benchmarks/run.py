@@ -2,8 +2,9 @@
 
 Prints a table and writes JSON with:
 
-* 2D Table I (50 seeds, 350 samples, 100 steps, H = 70): compile time and time
-  per trajectory after compilation (the best of 3 batches), for the exact circle geometry and the
+* 2D Table I (50 seeds, 350 samples, 100 steps, H = 70; the pure-JAX backend): compile time and time
+  per trajectory after compilation (the best of 3 batches), sampled trajectories (samples) and
+  simulated steps per second, for the exact circle geometry and the
   certified SDF grid, each with the default threefry noise and with
   ``noise="hash"`` (``ebmbd.noise``), their ratios, and the Table I quality
   figures of each;
@@ -82,8 +83,11 @@ def bench_2d(out: dict) -> None:
             runs.append((float(res.runtime_s[0]), cpu / (wall * (os.cpu_count() or 1))))
         s_per_traj, utilisation = min(runs)
         fd = obstacles2d.final_distance(res.states)
+        rollouts = method.num_samples * method.num_steps  # sampled trajectories per solve
         rows[label] = {
             "s_per_traj": s_per_traj,
+            "samples_per_s": rollouts / s_per_traj,
+            "rollout_steps_per_s": rollouts * problem.decision_shape[0] / s_per_traj,
             "compile_s": compile_s,
             "utilisation": utilisation,
             "mean_cost": float(np.mean(res.cost)),
@@ -203,14 +207,16 @@ def main() -> None:
     print(f"machine: {out['machine']}; JAX {out['jax']}; devices {len(out['devices'])}")
     print("\n2D Table I, 50 seeds, EB-MBD (authors' code: 0.744 s/trajectory on this machine size)")
     print(
-        "| configuration | s/trajectory | ratio to exact (same noise) | ratio to threefry exact | compile s "
-        "| CPU utilisation | cost | final distance | feasible % |"
+        "| configuration | s/trajectory | ratio to exact (same noise) | ratio to threefry exact "
+        "| M samples/s | M rollout steps/s | compile s | CPU utilisation | cost | final distance "
+        "| feasible % |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for k, r in out["table1"].items():
         print(
             f"| {k} | {r['s_per_traj']:.4f} | {r['ratio_to_exact']:.2f} | "
-            f"{r['ratio_to_threefry_exact']:.2f} | "
+            f"{r['ratio_to_threefry_exact']:.2f} | {r['samples_per_s'] / 1e6:.3f} | "
+            f"{r['rollout_steps_per_s'] / 1e6:.1f} | "
             f"{r['compile_s']:.1f} | {100 * r['utilisation']:.0f} % | {r['mean_cost']:.2f} | "
             f"{r['mean_final_distance']:.4f} | {r['feasible_pct']:.0f} |"
         )

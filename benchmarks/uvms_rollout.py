@@ -127,9 +127,14 @@ def main() -> None:
         raw_runs.append(raw_rollouts(problem, a.samples, a.steps))
         solve_runs.append(float(ebmbd.solve(problem, method, seed=1 + r).runtime_s))
     raw_s, solve_s = min(raw_runs), min(solve_runs)
-    print(f"raw mujoco.rollout : {raw_s:7.2f} s  {steps / raw_s / 1e6:.3f} M steps/s  (best of {a.repeats})")
+    samples = a.samples * a.steps  # rollouts of horizon + 1 steps
     print(
-        f"EB-MBD solve       : {solve_s:7.2f} s  {steps / solve_s / 1e6:.3f} M steps/s"
+        f"raw mujoco.rollout : {raw_s:7.2f} s  {steps / raw_s / 1e6:.3f} M steps/s, "
+        f"{samples / raw_s:.0f} samples/s  (best of {a.repeats})"
+    )
+    print(
+        f"EB-MBD solve       : {solve_s:7.2f} s  {steps / solve_s / 1e6:.3f} M steps/s, "
+        f"{samples / solve_s:.0f} samples/s"
         f" (best of {a.repeats}; compile {first.compile_s:.1f} s, once)"
     )
     print(f"ratio solve / raw  : {solve_s / raw_s:.2f}")
