@@ -12,6 +12,7 @@ Each line ends in PASS or FAIL against the issue's criterion. Usage:
 
     python benchmarks/adaptive_2d.py            # 2D and random fields
     python benchmarks/adaptive_2d.py --uvms 10  # also UVMS
+    python benchmarks/adaptive_2d.py --options '{"spread_floor": 1.0, "linear_close": true}'  # non-defaults
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import importlib
+import json
 
 import numpy as np
 
@@ -38,8 +40,10 @@ def main() -> int:
     p.add_argument("--fields", type=int, default=5, help="number of random fields (field seeds 0..n-1)")
     p.add_argument("--field-trajectories", type=int, default=10, help="seeds per random field")
     p.add_argument("--uvms", type=int, default=0, help="UVMS seeds (0 skips)")
+    p.add_argument("--options", default="{}", help="AdaptiveBarrier keyword arguments as JSON (default {})")
     args = p.parse_args()
-    adaptive = ebmbd.EBMBD(**COMMON, barrier=ebmbd.AdaptiveBarrier())
+    options = json.loads(args.options)
+    adaptive = ebmbd.EBMBD(**COMMON, barrier=ebmbd.AdaptiveBarrier(**options))
     fixed = ebmbd.EBMBD(**COMMON, barrier=ebmbd.EmergingBarrier(c_max=0.8, kappa=0.31, mu=1.0))
     seeds = range(args.seeds)
     for radius in (0.8, 1.0):
@@ -74,7 +78,7 @@ def main() -> int:
         uvms = importlib.import_module("ebmbd.envs.uvms")
         prob = uvms.problem(backend="mujoco")
         ref = uvms.methods()["eb-mbd"]
-        ad = dataclasses.replace(ref, barrier=ebmbd.AdaptiveBarrier())  # same budget and output rule
+        ad = dataclasses.replace(ref, barrier=ebmbd.AdaptiveBarrier(**options))  # same budget and output rule
         s = range(args.uvms)
         ra, rf = ebmbd.solve_batch(prob, ad, seeds=s), ebmbd.solve_batch(prob, ref, seeds=s)
         sa, sf = 100 * np.mean(ra.success), 100 * np.mean(rf.success)
