@@ -28,6 +28,7 @@ inside value is the most negative corner or edge SDF (a penetration measure).
 
 from __future__ import annotations
 
+import functools
 import itertools
 from typing import NamedTuple
 
@@ -156,14 +157,12 @@ def _segment_box_soa(a: list, seg: Direction, h: list) -> jnp.ndarray:
     # how far the segment must move to get out (for an arm link through a wall next to the
     # window: the distance to the window's edge), so it grows smoothly with the penetration.
     b = [a[i] + d[i] for i in range(3)]
-    penetration = None
-    for i in range(3):
-        depth = jnp.minimum(jnp.maximum(a[i], b[i]) + h[i], h[i] - jnp.minimum(a[i], b[i]))
-        penetration = depth if penetration is None else jnp.minimum(penetration, depth)
+    depths = [jnp.minimum(jnp.maximum(a[i], b[i]) + h[i], h[i] - jnp.minimum(a[i], b[i])) for i in range(3)]
     for axis, ok, inv_norm in zip(seg.cross, seg.cross_ok, seg.cross_inverse_norm, strict=True):
         radius = sum(h[i] * jnp.abs(axis[i]) for i in range(3) if not isinstance(axis[i], float))
         proj = sum(a[i] * axis[i] for i in range(3) if not isinstance(axis[i], float))
-        penetration = jnp.minimum(penetration, jnp.where(ok, (radius - jnp.abs(proj)) * inv_norm, jnp.inf))
+        depths.append(jnp.where(ok, (radius - jnp.abs(proj)) * inv_norm, jnp.inf))
+    penetration = functools.reduce(jnp.minimum, depths)
     return jnp.where(outside > 0, outside, -jnp.maximum(penetration, 0.0))
 
 
@@ -201,10 +200,14 @@ def capsule_boxes_distance(
     """
     seg = direction([2.0 * half_length * axis[i] for i in range(3)])
     start = [centre[i] - half_length * axis[i] for i in range(3)]
-    dist = None
-    for bc, bh in zip(np.asarray(box_centre, float), np.asarray(box_half, float), strict=True):
-        d = _segment_box_soa([start[i] - bc[i] for i in range(3)], seg, [float(x) for x in bh])
-        dist = d if dist is None else jnp.minimum(dist, d)
+    boxes = zip(np.asarray(box_centre, float), np.asarray(box_half, float), strict=True)
+    dist = functools.reduce(
+        jnp.minimum,
+        (
+            _segment_box_soa([start[i] - bc[i] for i in range(3)], seg, [float(x) for x in bh])
+            for bc, bh in boxes
+        ),
+    )
     return dist - radius
 
 
@@ -251,12 +254,11 @@ def box_box_distance_soa(c: list, r: list, half: np.ndarray, box_centre: np.ndar
     # Edges of the moving box, in the static box frame: start c + R s - box_centre, direction
     # R (e - s) = 2 h_j R[:, j] for an edge along the box's axis j (4 edges share it).
     directions = [direction([2.0 * float(half[j]) * r[i][j] for i in range(3)]) for j in range(3)]
-    dist = None
+    parts = []
     for s, e in zip(starts, ends, strict=True):
         along = int(np.flatnonzero(e != s)[0])
         start = [c[i] - bc[i] + sum(r[i][j] * float(s[j]) for j in range(3)) for i in range(3)]
-        d = _segment_box_soa(start, directions[along], box_h)
-        dist = d if dist is None else jnp.minimum(dist, d)
+        parts.append(_segment_box_soa(start, directions[along], box_h))
     # Corners of the static box, in the moving box frame: R^T (p - c). Every closest pair not
     # involving an edge of the moving box involves a corner of the static box (corner to face).
     for p in box_corners(box_half) + bc:
@@ -264,8 +266,8 @@ def box_box_distance_soa(c: list, r: list, half: np.ndarray, box_centre: np.ndar
             jnp.abs(sum(r[i][j] * (float(p[i]) - c[i]) for i in range(3))) - float(half[j]) for j in range(3)
         ]
         outside = jnp.sqrt(sum(jnp.maximum(qj, 0.0) ** 2 for qj in q))
-        dist = jnp.minimum(dist, outside + jnp.minimum(jnp.maximum(jnp.maximum(q[0], q[1]), q[2]), 0.0))
-    return dist
+        parts.append(outside + jnp.minimum(jnp.maximum(jnp.maximum(q[0], q[1]), q[2]), 0.0))
+    return functools.reduce(jnp.minimum, parts)
 
 
 def quat_to_mat(q: jnp.ndarray) -> jnp.ndarray:
