@@ -89,7 +89,7 @@ class NativeBackend:
         with self._lock:
             bufs = self._buffers.get(key)
             if bufs is None:
-                # The full state is recorded only when qpos is wanted (7 % of a rollout's time).
+                # The full state is recorded only when qpos is wanted (about 6 % of a rollout's time).
                 bufs = (
                     np.empty((b, h + 1, self.initial_state.shape[1])) if with_qpos else None,
                     np.empty((b, h + 1, m.nsensordata)),

@@ -15,7 +15,7 @@ coordinate), which the task uses: XLA fuses elementwise code on separate
 coordinate arrays into vectorised loops several times faster than code that
 slices a trailing axis of 3. The task's obstacle boxes and the hull's edges are
 unrolled in Python, one elementwise pass each with the box as constants, on flat
-arrays of states: g for 700 x 101 states takes 9 ms instead of 33 ms with boxes on
+arrays of states: g for 700 x 101 states takes 9 ms instead of 32 ms with boxes on
 a trailing axis (``benchmarks/uvms_rollout.py``), at the price of a larger XLA
 program (a UVMS solve compiles in about 20 s instead of 4 s).
 
