@@ -4,8 +4,8 @@ Prints, for EB-MBD(num_samples=350, num_steps=100, temperature=0.01, barrier=Ada
 
 1. the 2D task at radius 0.8 and 1.0 over ``--seeds`` seeds (default 50): feasible % and
    mean cost, next to the paper's fixed schedule (c_max 0.8, κ 0.31, μ 1) on the same seeds;
-2. random fields (``--fields`` field seeds, ``--field-trajectories`` seeds each), with the
-   point and the unicycle dynamics: feasible %;
+2. random fields (``--fields`` fields from seed ``--first-field``, ``--field-trajectories`` seeds
+   each), with the point and the unicycle dynamics: feasible %;
 3. with ``--uvms N``: the UVMS success rate of the adaptive and the fixed schedule over N seeds.
 
 Each line ends in PASS or FAIL against the issue's criterion. Usage:
@@ -37,7 +37,8 @@ def verdict(ok: bool) -> str:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=50)
-    p.add_argument("--fields", type=int, default=5, help="number of random fields (field seeds 0..n-1)")
+    p.add_argument("--fields", type=int, default=10, help="number of random fields")
+    p.add_argument("--first-field", type=int, default=0, help="seed of the first random field")
     p.add_argument("--field-trajectories", type=int, default=10, help="seeds per random field")
     p.add_argument("--uvms", type=int, default=0, help="UVMS seeds (0 skips)")
     p.add_argument("--options", default="{}", help="AdaptiveBarrier keyword arguments as JSON (default {})")
@@ -59,7 +60,7 @@ def main() -> int:
         )
     for dyn in ("point", "unicycle"):
         feas, costs = [], []
-        for fs in range(args.fields):
+        for fs in range(args.first_field, args.first_field + args.fields):
             res = ebmbd.solve_batch(
                 random_field.problem(seed=fs, dynamics=dyn), adaptive, seeds=range(args.field_trajectories)
             )
@@ -68,7 +69,8 @@ def main() -> int:
         pct = 100 * np.mean(np.concatenate(feas))
         per = ", ".join(f"{100 * np.mean(x):.0f}" for x in feas)
         print(
-            f"random fields ({dyn}, {args.fields} fields x {args.field_trajectories} seeds): "
+            f"random fields ({dyn}, field seeds {args.first_field}-{args.first_field + args.fields - 1} x "
+            f"{args.field_trajectories} seeds): "
             f"adaptive feasible "
             f"{pct:.1f} % (per field: {per}), mean cost {np.mean(np.concatenate(costs)):.1f}   "
             + verdict(pct == 100),

@@ -1,16 +1,15 @@
 """Issue 5: ``AdaptiveBarrier`` options on the UVMS task, against the fixed schedule of Table II.
 
-With its defaults the adaptive schedule calibrates c_max = 0 on UVMS (every first
-sample is clear of the box), so the barrier is hard from the start and the iterate
-stays outside. ``spread_floor`` = β keeps c_max >= β σ_g of the first step's
-margins, and ``linear_close`` caps the tightening at c_max / (close_at S) per step, so
-that the offset cannot vanish in one step while every sample is alive (with every
-sample alive it then follows the closing envelope). Each configuration runs at the
-fast budget of ``uvms.methods()`` (its temperature, output rule and noise too).
+On UVMS every first sample is clear of the box, so the quantile calibration gives
+c_max = 0: no emergence, a barrier hard from the start, and the iterate stays
+outside. ``spread_floor`` = β then sets c_max = β σ_g of the first step's margins
+(the default is β = 0, the quantile alone), and ``linear_close`` caps the
+tightening at c_max / (close_at S) per step. Each configuration runs at the fast
+budget of ``uvms.methods()`` (its temperature, output rule and noise too).
 
 Usage::
 
-    python benchmarks/adaptive_uvms_variants.py --seeds 20     # about 8 minutes on 2 cores
+    python benchmarks/adaptive_uvms_variants.py --seeds 50     # about 20 minutes on 2 cores
 """
 
 from __future__ import annotations
@@ -27,10 +26,10 @@ from ebmbd.envs import uvms
 
 VARIANTS = {
     "adaptive, defaults": AdaptiveBarrier(),
-    "linear_close": AdaptiveBarrier(linear_close=True),
-    "spread_floor 0.5, linear_close": AdaptiveBarrier(spread_floor=0.5, linear_close=True),
+    "spread_floor 0.5": AdaptiveBarrier(spread_floor=0.5),
+    "spread_floor 1": AdaptiveBarrier(spread_floor=1.0),
+    "spread_floor 2": AdaptiveBarrier(spread_floor=2.0),
     "spread_floor 1, linear_close": AdaptiveBarrier(spread_floor=1.0, linear_close=True),
-    "spread_floor 2, linear_close": AdaptiveBarrier(spread_floor=2.0, linear_close=True),
 }
 
 

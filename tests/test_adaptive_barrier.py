@@ -115,6 +115,14 @@ def test_spread_floor_sets_c_max_when_every_first_sample_is_clear():
     assert float(st.c_max) == pytest.approx(2.0 * sigma, rel=1e-4)
 
 
+def test_spread_floor_does_not_touch_a_positive_quantile():
+    g = np.linspace(-0.5, 1.5, 101)  # 90 % alive needs c_max = 0.3; 2 sigma would be 1.15
+    b = AdaptiveBarrier(spread_floor=2.0)
+    st = b.update(b.init_state(S), 0, S, _cons(g), jnp.float32(1.0))
+    assert float(st.c_max) == pytest.approx(0.3, abs=1e-5)
+    assert float(st.c_max) < 2.0 * np.std(g)
+
+
 def test_linear_close_caps_each_tightening_step():
     healthy = _cons(np.linspace(0.0, 1.0, 100))  # every sample feasible: c_req = 0
     c_max = jnp.float32(1.0)

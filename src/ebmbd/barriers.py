@@ -168,16 +168,16 @@ class AdaptiveBarrier(Barrier):
     Q_q the q-quantile over them, a_k the measured alive fraction.
 
     1. **Calibration (k = 0).** Nothing is measured yet, so c = ``CALIBRATION_OFFSET``
-       (every finite sample alive: a plain MBD step). Then
-       c_max = max(-Q_{1-ρ₀}(g), β σ_g): the smallest offset at which a fraction
-       ρ₀ = ``initial_alive`` of the samples is alive, or, if larger, β = ``spread_floor``
-       standard deviations σ_g of the first margins (β = 0 by default). This replaces
-       the tuned c_max. Where every first sample is clear (the UVMS task) the quantile
-       gives c_max = 0, a barrier that is hard from the first step, and the iterate
-       stays outside the box; ``spread_floor`` with ``linear_close`` (below) is the
-       option for such tasks (``benchmarks/adaptive_uvms_variants.py`` measures it:
-       it lets EB-MBD into the box, but on 2D random fields the linear cap costs
-       feasibility, so neither is a default).
+       (every finite sample alive: a plain MBD step). Then c_max = -Q_{1-ρ₀}(g), the
+       smallest offset at which a fraction ρ₀ = ``initial_alive`` of the samples is
+       alive. This replaces the tuned c_max. Where at least ρ₀ of the first samples
+       are already feasible (the UVMS task: every first sample is clear of the box) the
+       quantile gives c_max = 0, which is no emergence at all: a barrier hard from the
+       first step. Then, and only then, c_max = β σ_g, β = ``spread_floor`` standard
+       deviations σ_g of the first margins (off by default, β = 0): the scale on which
+       the samples' margins differ, so that samples that graze the constraint stay
+       alive long enough to inform the weights. On UVMS it moved success by a few
+       points only, within the seed noise (``benchmarks/adaptive_uvms_variants.py``).
     2. **Offset.** c_req = max(0, -Q_{1-ρ}(g)) is the offset that keeps a fraction
        ρ = ``target_alive`` alive, c_floor the same for ρ_min = ``min_alive``. Then
 
@@ -217,13 +217,16 @@ class AdaptiveBarrier(Barrier):
     paper's μ (μ₀ = 1 assumes costs of the paper's scale, J >> 1). The output is
     feasible only if some sample has g >= 0 in the solver's fallback window;
     ``close_at`` <= 1 - fallback_window keeps that window on the true constraint.
+    Like every log barrier it needs a strictly feasible interior: where no trajectory
+    has g > 0 (the 2D task at r = 1.0, whose start x_0 touches two circles, so
+    g <= g(x_0) = 0 for every sample), b = +inf for every sample once c = 0.
 
     Attributes:
         target_alive: ρ, the alive fraction the offset tracks.
         initial_alive: ρ₀, the alive fraction that sets c_max after step 0.
         close_at: p_close, progress from which c = 0.
         max_rate: largest tightening per step, in units of σ_g.
-        spread_floor: β, c_max is at least β σ_g of the first step's margins (0: the quantile alone).
+        spread_floor: β, c_max = β σ_g of the first step's margins where the quantile gives 0 (0: off).
         linear_close: also cap the tightening per step at c_max / (close_at S).
         mu: μ₀, the initial (and smallest) hardness.
         mu_gain: step of the log-μ controller per reverse step.
@@ -236,7 +239,7 @@ class AdaptiveBarrier(Barrier):
 
     target_alive: float = 0.5
     initial_alive: float = 0.9
-    close_at: float = 0.9
+    close_at: float = 0.85
     max_rate: float = 1.0
     spread_floor: float = 0.0
     linear_close: bool = False
@@ -296,8 +299,9 @@ class AdaptiveBarrier(Barrier):
         gf = jnp.where(finite, g, 0.0)
         mean = jnp.sum(gf) / n
         sigma_g = jnp.sqrt(jnp.sum(jnp.where(finite, (gf - mean) ** 2, 0.0)) / n)
-        c_cal = jnp.maximum(self.spread_floor * sigma_g, -_finite_quantile(g, 1.0 - self.initial_alive))
-        c_cal = jnp.where(jnp.isfinite(c_cal), c_cal, 0.0)
+        c_q = -_finite_quantile(g, 1.0 - self.initial_alive)
+        # quantile <= 0: at least ρ₀ already feasible, use the spread; infinite (too many NaN rows): 0
+        c_cal = jnp.where(jnp.isfinite(c_q), jnp.where(c_q > 0, c_q, self.spread_floor * sigma_g), 0.0)
         c_max = jnp.where(first, c_cal, state.c_max)
         c_now = jnp.where(first, c_max, state.offset)
         c_req = jnp.maximum(0.0, -_finite_quantile(g, 1.0 - self.target_alive))
