@@ -67,7 +67,7 @@ def tradeoff(seeds: int) -> None:
     y = np.random.default_rng(0).normal(size=(256, *p08.decision_shape)).astype(np.float32)
     shift = np.asarray(p08.evaluate(y).constraints) - np.asarray(p10.evaluate(y).constraints)
     print(f"g(r=0.8) - g(r=1.0) on 256 random decisions: {shift.min():.6f} .. {shift.max():.6f}", flush=True)
-    target = np.asarray(obstacles2d.problem().info["target"])
+    target = np.asarray(p08.info["target"])
     for name, method in tradeoff_configs().items():
         cols = []
         for radius, prob in ((0.8, p08), (1.0, p10)):
