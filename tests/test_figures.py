@@ -82,7 +82,7 @@ def test_mountain_data_matches_closed_forms(kappa_run):
 
 def test_resume_reuses_records_and_rewrites_outputs(kappa_run):
     recs = sorted((kappa_run / "records").glob("kappa__*.json"))
-    assert len(recs) == 3
+    assert len(recs) == 3 * 3, "one record per (configuration, seed)"
     before = {p: p.stat().st_mtime_ns for p in recs}
     (kappa_run / "kappa_sweep.png").unlink()
     assert (

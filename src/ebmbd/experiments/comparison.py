@@ -26,6 +26,7 @@ method, with 95 % confidence intervals over seeds).
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import math
 from pathlib import Path
@@ -66,7 +67,6 @@ VECTOR = {"eb-mbd-adaptive-sum"}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", required=True, help="output directory (created if missing)")
     p.add_argument("--seeds", type=int, default=50, help="seeds per sampling method and task (default 50)")
     p.add_argument(
         "--nlp-seeds", type=int, default=3, help="seeds per DirectNLP variant and task (default 3)"
@@ -78,9 +78,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--methods", default=",".join(METHODS), help="comma-separated subset of " + ",".join(METHODS)
     )
     p.add_argument("--chunk", type=int, default=25, help="seeds solved per vectorised batch (default 25)")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
-    g.add_argument("--force", action="store_true", help="discard previous records in --out")
+    common.add_run_arguments(p)
+
+
+REQUIRED = ("task", "method", "seed", "cost", "margin", "feasible", "runtime_s")
 
 
 def build_problem(task: str, field_seed: int, vector: bool = False):
@@ -173,18 +174,41 @@ def group_name(task: str, name: str) -> str:
     return f"{task}__{name}"
 
 
-def run_group(out: Path, task: str, name: str, seeds: list[int], chunk: int, field_seed: int, bar) -> None:
+@functools.cache
+def _problem(task: str, field_seed: int, vector: bool):
+    return build_problem(task, field_seed, vector)
+
+
+def settings(task: str, name: str, seeds: list[int], chunk: int, field_seed: int) -> dict:
+    """Everything a record of (task, method) depends on besides its seed (its fingerprint covers this).
+
+    Building the problem and method here (cheap) lets the fingerprint hold their full
+    configuration; the field seed is named explicitly since only the field tasks use it.
+    """
+    problem = _problem(task, field_seed, name in VECTOR)
+    method = build_method(name, task)
+    extra = {"task": task, "vector_constraint": name in VECTOR}
+    if task.startswith("field"):
+        extra["field_seed"] = field_seed
+    return {
+        "method": common.method_settings(method),
+        "problem": common.problem_settings(problem, **extra),
+        "batch": 1 if name in NLP else max(1, min(chunk, len(seeds))),
+    }
+
+
+def run_group(
+    run: common.Run, task: str, name: str, todo: list[int], config: dict, field_seed: int, bar
+) -> None:
     group = group_name(task, name)
-    todo = common.pending_seeds(out, group, seeds)
-    bar.update(len(seeds) - len(todo))
     if not todo:
         return
-    problem = build_problem(task, field_seed, vector=name in VECTOR)
+    problem = _problem(task, field_seed, name in VECTOR)
     method = build_method(name, task)
-    size = 1 if name in NLP else max(1, min(chunk, len(seeds)))
+    size = config["batch"]
     for part in common.chunks(todo, size):
         common.solve_and_record(
-            out, group, problem, method, part, size, lambda res, i: _record(res, i, task, name)
+            run, group, config, problem, method, part, size, lambda res, i: _record(res, i, task, name)
         )
         bar.update(len(part))
 
@@ -194,11 +218,10 @@ def _pct_ci(flags) -> tuple[float, float]:
     return m, (0.0 if len(flags) > 1 and math.isnan(h) else h)
 
 
-def summarise(out: Path, plan: dict[tuple[str, str], list[int]]) -> dict:
+def summarise(records: dict[str, list[dict]], plan: dict[tuple[str, str], list[int]]) -> dict:
     rows: dict = {}
-    for (task, name), seeds in plan.items():
-        recs = [common.load_record(out, group_name(task, name), s) for s in seeds]
-        recs = [r for r in recs if r is not None]
+    for task, name in plan:
+        recs = records[group_name(task, name)]
         if not recs:
             continue
         cost = [common.to_float(r["cost"]) for r in recs]
@@ -301,11 +324,7 @@ def _uvms_available() -> bool:
 
 
 def _names(text: str, allowed: list[str], what: str) -> list[str]:
-    names = [t.strip() for t in text.split(",") if t.strip()]
-    bad = [t for t in names if t not in allowed]
-    if bad or not names:
-        raise ValueError(f"unknown or empty --{what} {bad or text!r}; choose from {', '.join(allowed)}")
-    return names
+    return common.parse_names(text, allowed, f"--{what}")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -323,7 +342,6 @@ def main(args: argparse.Namespace) -> int:
             + ("--uvms-seeds 0" if args.uvms_seeds == 0 else "ebmbd.envs.uvms not importable")
         )
         tasks.remove("uvms")
-    out = common.prepare_out_dir(args.out, force=args.force, resume=args.resume)
     plan: dict[tuple[str, str], list[int]] = {}
     for task in tasks:
         for n in names:
@@ -332,12 +350,34 @@ def main(args: argparse.Namespace) -> int:
             count = args.nlp_seeds if n in NLP else (args.uvms_seeds if task == "uvms" else args.seeds)
             if count:
                 plan[(task, n)] = list(range(count))
-    with tqdm(total=sum(len(s) for s in plan.values()), desc="comparison", unit="solve") as bar:
-        for (task, n), seeds in plan.items():
-            bar.set_postfix_str(f"{task} {n}")
-            run_group(out, task, n, seeds, args.chunk, args.field_seed, bar)
-    rows = summarise(out, plan)
-    md = markdown(rows)
+    if not plan:
+        raise ValueError(
+            "nothing to run: no chosen method supports the chosen tasks with a positive seed count"
+        )
+    configs = {key: settings(*key, seeds, args.chunk, args.field_seed) for key, seeds in plan.items()}
+    with common.open_run(
+        args.out, "comparison", force=args.force, resume=args.resume, recompute_stale=args.recompute_stale
+    ) as run:
+        out = run.out
+        todo = {
+            key: run.pending(group_name(*key), seeds, configs[key], REQUIRED) for key, seeds in plan.items()
+        }
+        total = sum(len(s) for s in plan.values())
+        with tqdm(total=total, desc="comparison", unit="solve") as bar:
+            bar.update(total - sum(len(t) for t in todo.values()))
+            for task, n in plan:
+                bar.set_postfix_str(f"{task} {n}")
+                run_group(run, task, n, todo[(task, n)], configs[(task, n)], args.field_seed, bar)
+        records = run.load({group_name(*key): seeds for key, seeds in plan.items()})
+        rows = summarise(records, plan)
+        md = markdown(rows)
+        _write_outputs(args, out, tasks, names, rows, md)
+    print(md)
+    print(f"wrote {out / 'comparison.json'}, {out / 'comparison.md'} and {out / 'comparison.png'}")
+    return 0
+
+
+def _write_outputs(args, out: Path, tasks, names, rows, md) -> None:
     settings = {
         "seeds": args.seeds,
         "nlp_seeds": args.nlp_seeds,
@@ -349,6 +389,3 @@ def main(args: argparse.Namespace) -> int:
     common.write_json_atomic(out / "comparison.json", {"settings": settings, "rows": rows})
     common.write_text_atomic(out / "comparison.md", md)
     figure(rows, out / "comparison.png")
-    print(md)
-    print(f"wrote {out / 'comparison.json'}, {out / 'comparison.md'} and {out / 'comparison.png'}")
-    return 0

@@ -60,15 +60,12 @@ def _csv_floats(text: str) -> tuple[float, ...]:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", required=True, help="output directory (created if missing)")
     p.add_argument(
         "--only",
         default=",".join(FIGURES),
         help="comma-separated subset of " + ",".join(FIGURES) + " (default: all)",
     )
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--resume", action="store_true", help="reuse the records already in --out")
-    g.add_argument("--force", action="store_true", help="discard previous records in --out")
+    common.add_run_arguments(p, resume_help="reuse the records already in --out")
     p.add_argument("--trajectories", type=int, default=50, help="degradation: seeds per radius (50)")
     p.add_argument("--kappas", type=_csv_floats, default=KAPPAS, help="kappa: the κ values (paper's six)")
     p.add_argument("--kappa-seeds", type=int, default=15, help="kappa: seeds per κ (15)")
@@ -107,20 +104,25 @@ def _check_args(args) -> list[str]:
 # -- records -------------------------------------------------------------------------
 
 
-def _record(out: Path, name: str) -> Path:
-    return out / "records" / f"{name}.json"
-
-
-def _cached(out: Path, name: str, resume: bool, compute):
-    """Load record ``name`` if resuming and present, else compute and write it atomically."""
-    path = _record(out, name)
-    if resume and path.exists():
-        with open(path) as f:
-            return json.load(f)
-    data = compute()
-    common.write_json_atomic(path, data)
-    with open(path) as f:  # the same JSON round trip whether computed or resumed
-        return json.load(f)
+def _solve_group(
+    run: common.Run,
+    group: str,
+    config: dict,
+    problem,
+    method,
+    seeds,
+    record,
+    required,
+    diagnostics: bool = False,
+) -> list[dict]:
+    """Per-seed records of ``group``: solve the seeds without a valid one as one batch of
+    ``len(seeds)`` (the batch size is in ``config``), then load them all (none may be missing)."""
+    todo = run.pending(group, seeds, config, required)
+    if todo:
+        common.solve_and_record(
+            run, group, config, problem, method, todo, len(seeds), record, diagnostics=diagnostics
+        )
+    return run.load({group: seeds})[group]
 
 
 def _write_csv(path: Path, header: list[str], rows) -> None:
@@ -154,34 +156,52 @@ def _plt():
 # -- (a) degradation, Fig. 2 ------------------------------------------------------------
 
 
-def degradation(out: Path, args) -> dict:
-    """MBD (Table I settings) on the 2D map with obstacle radius 0.45 against 0.8."""
+def degradation(run: common.Run, args) -> dict:
+    """MBD (Table I settings) on the 2D map with obstacle radius 0.45 against 0.8, one record per seed."""
     from ebmbd.envs import obstacles2d
-    from ebmbd.solver import solve_batch
+
+    out = run.out
 
     method = obstacles2d.methods()["mbd"]
     seeds = list(range(args.trajectories))
     panels = {}
     summary = {}
     for radius in (0.45, 0.8):
+        problem = obstacles2d.problem(radius=radius)
+        config = {
+            "method": common.method_settings(method),
+            "problem": common.problem_settings(problem, radius=radius),
+            "batch": len(seeds),
+        }
 
-        def compute(radius=radius):
-            problem = obstacles2d.problem(radius=radius)
-            res = solve_batch(problem, method, seeds=seeds)
-            fd = obstacles2d.final_distance(res.states, problem.info["target"])
+        def record(res, i, problem=problem):
+            r = res[i]
             return {
-                "radius": radius,
-                "seeds": seeds,
-                "cost": res.cost,
-                "final_distance": fd,
-                "feasible": res.feasible,
-                "margin": res.margin,
-                "states": res.states,
-                "runtime_s": float(np.mean(res.runtime_s)),
+                "seed": int(r.seed),
+                "cost": float(r.cost),
+                "final_distance": float(obstacles2d.final_distance(r.states, problem.info["target"])),
+                "feasible": bool(r.feasible),
+                "margin": float(r.margin),
+                "states": r.states,
+                "runtime_s": float(r.runtime_s),
                 "compile_s": float(res.compile_s),
             }
 
-        rec = _cached(out, f"degradation__r{radius}__seeds{len(seeds)}", args.resume, compute)
+        recs = _solve_group(
+            run,
+            f"degradation__r{radius}",
+            config,
+            problem,
+            method,
+            seeds,
+            record,
+            ("seed", "cost", "final_distance", "feasible", "margin", "states"),
+        )
+        rec = {
+            k: [r[k] for r in recs]
+            for k in ("seed", "cost", "final_distance", "feasible", "margin", "states")
+        }
+        rec["seeds"] = rec.pop("seed")
         cost, fd = _arr(rec["cost"]), _arr(rec["final_distance"])
         feas = np.asarray(rec["feasible"], bool)
         summary[str(radius)] = {
@@ -261,7 +281,8 @@ def mountain_data(progress=(0.0, 0.5, 0.8, 0.95, 1.0), grid=601) -> dict:
     return {"settings": dict(cfg), "x": x, "g": g, "J": j, "curves": curves}
 
 
-def mountain(out: Path, args) -> dict:
+def mountain(run: common.Run, args) -> dict:
+    out = run.out
     data = mountain_data()
     common.write_json_atomic(out / "mountain.json", data)
     x = np.asarray(data["x"])
@@ -321,34 +342,56 @@ def kappa_methods(kappas, num_samples: int, num_steps: int) -> dict:
     return out
 
 
-def kappa_sweep(out: Path, args) -> dict:
+def kappa_sweep(run: common.Run, args) -> dict:
     from ebmbd.envs import obstacles2d
-    from ebmbd.solver import solve_batch
 
+    out = run.out
     problem = obstacles2d.problem(target=(3.0, 5.0), horizon=70)
     methods = kappa_methods(args.kappas, args.kappa_samples, args.kappa_steps)
     seeds = list(range(args.kappa_seeds))
     S = args.kappa_steps
+
+    def record(res, i):
+        r = res[i]
+        return {
+            "seed": int(r.seed),
+            "alive_fraction": r.history.alive_fraction,
+            "feasible_fraction": r.history.feasible_fraction,
+            "offset": r.history.offset,
+            "cost": float(r.cost),
+            "feasible": bool(r.feasible),
+            "iterate_feasible": bool(r.iterate_feasible),
+            "runtime_s": float(r.runtime_s),
+            "compile_s": float(res.compile_s),
+        }
+
     recs = {}
     for name, method in methods.items():
-
-        def compute(method=method):
-            res = solve_batch(problem, method, seeds=seeds)
-            h = res.history
-            return {
-                "seeds": seeds,
-                "dead_pct": 100 * (1 - np.mean(h.alive_fraction, axis=0)),
-                "violating_pct": 100 * (1 - np.mean(h.feasible_fraction, axis=0)),
-                "cost": res.cost,
-                "feasible": res.feasible,
-                "iterate_feasible": res.iterate_feasible,
-                "offset": h.offset[0],
-                "runtime_s": float(np.mean(res.runtime_s)),
-                "compile_s": float(res.compile_s),
-            }
-
-        tag = f"kappa__{name}__n{args.kappa_samples}_s{S}_seeds{len(seeds)}"
-        recs[name] = _cached(out, tag, args.resume, compute)
+        config = {
+            "method": common.method_settings(method),
+            "problem": common.problem_settings(problem),
+            "batch": len(seeds),
+        }
+        per_seed = _solve_group(
+            run,
+            f"kappa__{name}",
+            config,
+            problem,
+            method,
+            seeds,
+            record,
+            ("alive_fraction", "feasible_fraction", "offset", "cost", "feasible"),
+        )
+        alive = np.stack([_arr(r["alive_fraction"]) for r in per_seed])
+        feas_frac = np.stack([_arr(r["feasible_fraction"]) for r in per_seed])
+        recs[name] = {
+            "seeds": seeds,
+            "dead_pct": list(100 * (1 - alive.mean(0))),
+            "violating_pct": list(100 * (1 - feas_frac.mean(0))),
+            "cost": [r["cost"] for r in per_seed],
+            "feasible": [r["feasible"] for r in per_seed],
+            "offset": per_seed[0]["offset"],
+        }
     steps = [k for k in TABLE_STEPS if k < S] or [S - 1]
     table = {}
     for name, r in recs.items():
@@ -481,12 +524,15 @@ def bound_task():
     return problem, w, consts
 
 
-def bound_figure(out: Path, args) -> dict:
+BOUND_PER_SEED = ("alive", "exact", "lemma", "layer", "pv", "pl", "feasible", "cost")
+
+
+def bound_figure(run: common.Run, args) -> dict:
     from ebmbd import analysis as A
     from ebmbd.barriers import EmergingBarrier
     from ebmbd.methods import EBMBD
-    from ebmbd.solver import solve_batch
 
+    out = run.out
     t = BOUND_TASK
     problem, w, consts = bound_task()
     seeds = list(range(args.bound_seeds))
@@ -498,50 +544,82 @@ def bound_figure(out: Path, args) -> dict:
             temperature=t["temperature"],
             barrier=EmergingBarrier(c_max=t["c_max"], kappa=kappa, mu=t["mu"]),
         )
+        s = A.step_schedule(method)
+        th = A.theorem1_schedule(method, consts["L_J"], consts["R"])
+        th_wm = A.theorem1_schedule(method, consts["L_J"], consts["R"], assumption="weighted_mean")
+        n = method.num_samples
+        batch_cache: dict = {}
 
-        def compute(method=method):
-            res = solve_batch(problem, method, seeds=seeds, diagnostics=True)
+        def per_batch(res, method=method, s=s, th=th, n=n):
+            """Per-seed arrays of one batch, shape (seeds, S) (pv: (seeds, S - 1))."""
+            from scipy.stats import binom
+
             x = A.sampling_iterates(problem, method, res)
-            s = A.step_schedule(method)
             g = x @ w + t["b"]
             alive = np.asarray(res.history.alive_fraction, dtype=np.float64)
             lemma = A.lemma1_bound(x, g, s.offset, s.alpha_bar, batch_dims=2)
-            exact = A.alive_probability_linear(x, w, t["b"], s.offset, s.alpha_bar)
-            th = A.theorem1_schedule(method, consts["L_J"], consts["R"])
-            th_wm = A.theorem1_schedule(method, consts["L_J"], consts["R"], assumption="weighted_mean")
             layer = np.full_like(g, np.nan)
             layer[:, 1:] = g[:, 1:] + s.offset[None, :-1]  # g(x_s) + c_{s+1}
-            n = method.num_samples
-            # one-sided binomial test of "alive ≥ Theorem 1" at every (seed, step), level 1e-3 each
-            from scipy.stats import binom
-
-            pv = binom.cdf(np.rint(alive[:, 1:] * n), n, th[None, 1:])
-            pl = binom.cdf(np.rint(alive * n), n, lemma)
             return {
-                "kappa": float(method.barrier.kappa),
-                "alive_mean": alive.mean(0),
-                "alive_q05": np.quantile(alive, 0.05, axis=0),
-                "alive_q95": np.quantile(alive, 0.95, axis=0),
-                "exact_mean": exact.mean(0),
-                "lemma1_mean": lemma.mean(0),
-                "theorem1": th,
-                "theorem1_weighted_mean": th_wm,
-                "layer_mean": np.concatenate([[np.nan], layer[:, 1:].mean(0)]),
-                "layer_min": np.concatenate([[np.nan], layer[:, 1:].min(0)]),
-                "offset": s.offset,
-                "sigma": s.sigma,
-                "frac_steps_below_theorem1": float(np.mean(pv < 1e-3)),
-                "frac_steps_layer_below_mu_over_LJ": float(np.mean(layer[:, 1:] < t["mu"] / consts["L_J"])),
-                "frac_steps_below_lemma1": float(np.mean(pl < 1e-3)),
-                # Bonferroni over every (seed, step): family-wise level 1e-3
-                "theorem1_rejected_bonferroni": int(np.sum(pv < 1e-3 / pv.size)),
-                "lemma1_rejected_bonferroni": int(np.sum(pl < 1e-3 / pl.size)),
-                "feasible_pct": 100.0 * float(np.mean(res.feasible)),
-                "cost_mean": float(np.mean(res.cost)),
+                "alive": alive,
+                "exact": A.alive_probability_linear(x, w, t["b"], s.offset, s.alpha_bar),
+                "lemma": lemma,
+                "layer": layer,
+                # one-sided binomial tests of "alive >= Theorem 1" / ">= Lemma 1" at every step
+                "pv": binom.cdf(np.rint(alive[:, 1:] * n), n, th[None, 1:]),
+                "pl": binom.cdf(np.rint(alive * n), n, lemma),
+                "feasible": np.asarray(res.feasible),
+                "cost": np.asarray(res.cost),
             }
 
-        tag = f"bound__kappa{kappa:g}__s{args.bound_steps}_seeds{len(seeds)}"
-        results[f"{kappa:g}"] = _cached(out, tag, args.resume, compute)
+        def record(res, i, per_batch=per_batch, batch_cache=batch_cache):
+            if batch_cache.get("res") is not res:
+                batch_cache.update(res=res, arrays=per_batch(res))
+            arrays = batch_cache["arrays"]
+            return {"seed": int(res.seed[i]), **{k: arrays[k][i] for k in BOUND_PER_SEED}}
+
+        config = {
+            "method": common.method_settings(method),
+            "problem": {"task": dict(t), "constants": consts, "kappa": kappa},
+            "batch": len(seeds),
+        }
+        per_seed = _solve_group(
+            run,
+            f"bound__kappa{kappa:g}",
+            config,
+            problem,
+            method,
+            seeds,
+            record,
+            BOUND_PER_SEED,
+            diagnostics=True,
+        )
+        a = {k: np.stack([_arr(r[k]) for r in per_seed]) for k in BOUND_PER_SEED}
+        alive, layer, pv, pl = a["alive"], a["layer"], a["pv"], a["pl"]
+        results[f"{kappa:g}"] = {
+            "kappa": float(method.barrier.kappa),
+            "alive_mean": alive.mean(0),
+            "alive_q05": np.quantile(alive, 0.05, axis=0),
+            "alive_q95": np.quantile(alive, 0.95, axis=0),
+            "exact_mean": a["exact"].mean(0),
+            "lemma1_mean": a["lemma"].mean(0),
+            "theorem1": th,
+            "theorem1_weighted_mean": th_wm,
+            "layer_mean": np.concatenate([[np.nan], layer[:, 1:].mean(0)]),
+            "layer_min": np.concatenate([[np.nan], layer[:, 1:].min(0)]),
+            "offset": s.offset,
+            "sigma": s.sigma,
+            "frac_steps_below_theorem1": float(np.mean(pv < 1e-3)),
+            "frac_steps_layer_below_mu_over_LJ": float(np.mean(layer[:, 1:] < t["mu"] / consts["L_J"])),
+            "frac_steps_below_lemma1": float(np.mean(pl < 1e-3)),
+            # Bonferroni over every (seed, step): family-wise level 1e-3
+            "theorem1_rejected_bonferroni": int(np.sum(pv < 1e-3 / pv.size)),
+            "lemma1_rejected_bonferroni": int(np.sum(pl < 1e-3 / pl.size)),
+            "feasible_pct": 100.0 * float(np.mean(a["feasible"])),
+            "cost_mean": float(np.mean(a["cost"])),
+        }
+        # the same JSON round trip as the records: ±inf as strings, NaN as null
+        results[f"{kappa:g}"] = json.loads(json.dumps(common._jsonable(results[f"{kappa:g}"])))
     rows = []
     for kap, r in results.items():
         for k in range(args.bound_steps):
@@ -656,11 +734,13 @@ def iterates_methods() -> dict:
     }
 
 
-def iterates(out: Path, args) -> dict:
+def iterates(run: common.Run, args) -> dict:
     import jax
 
     from ebmbd.envs import obstacles2d
     from ebmbd.solver import solve
+
+    out = run.out
 
     problem = obstacles2d.problem(target=(3.0, 5.0))
     methods = iterates_methods()
@@ -668,13 +748,21 @@ def iterates(out: Path, args) -> dict:
     for name in ("mbd", "eb-mbd"):
         method = methods[name]
 
-        def compute(method=method):
-            res = solve(problem, method, seed=args.iterates_seed, diagnostics=True)
+        group, seed = f"iterates__{name}", args.iterates_seed
+        config = {
+            "method": common.method_settings(method),
+            "problem": common.problem_settings(problem),
+            "every": args.every,
+        }
+        required = ("steps", "states", "iterate_margin", "iterate_cost", "cost", "feasible")
+        if run.pending(group, [seed], config, required):
+            res = solve(problem, method, seed=seed, diagnostics=True)
             its = np.asarray(res.history.iterates)
             S = its.shape[0]
             ks = sorted(set(range(args.every - 1, S, args.every)) | {S - 1})
             states = jax.jit(jax.vmap(lambda y: problem.outputs(y)["states"]))(its[ks])
-            return {
+            rec = {
+                "seed": seed,
                 "steps": ks,
                 "states": np.asarray(states),
                 "iterate_margin": np.asarray(res.history.iterate_margin)[ks],
@@ -683,9 +771,8 @@ def iterates(out: Path, args) -> dict:
                 "cost": float(res.cost),
                 "feasible": bool(res.feasible),
             }
-
-        tag = f"iterates__{name}__seed{args.iterates_seed}_every{args.every}"
-        recs[name] = _cached(out, tag, args.resume, compute)
+            run.write(group, seed, config, rec)
+        recs[name] = run.load({group: [seed]})[group][0]
     rows = []
     for name, r in recs.items():
         for k, m, c in zip(r["steps"], r["iterate_margin"], r["iterate_cost"], strict=True):
@@ -759,11 +846,18 @@ def _fmt_value(v) -> str:
 
 def main(args: argparse.Namespace) -> int:
     names = _check_args(args)
-    out = common.prepare_out_dir(args.out, force=args.force, resume=args.resume)
+    with common.open_run(
+        args.out, "figures", force=args.force, resume=args.resume, recompute_stale=args.recompute_stale
+    ) as run:
+        return _run_figures(run, names, args)
+
+
+def _run_figures(run: common.Run, names: list[str], args) -> int:
+    out = run.out
     timings = {}
     for name in names:
         t0 = time.perf_counter()
-        data = RUNNERS[name](out, args)
+        data = RUNNERS[name](run, args)
         timings[name] = time.perf_counter() - t0
         print(f"{name}: wrote {out / OUTPUTS[name]} in {timings[name]:.1f} s")
         if name == "kappa":

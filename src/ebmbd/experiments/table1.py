@@ -45,10 +45,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--chunk", type=int, default=25, help="seeds solved per vectorised batch (default 25)")
     p.add_argument("--methods", default=",".join(ORDER), help="comma-separated subset of " + ",".join(ORDER))
-    p.add_argument("--out", required=True, help="output directory (created if missing)")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
-    g.add_argument("--force", action="store_true", help="discard previous records in --out")
+    common.add_run_arguments(p)
+
+
+REQUIRED = ("method", "seed", "cost", "margin", "feasible", "final_distance", "runtime_s", "states")
 
 
 def _record(res, problem, method: str, i: int) -> dict:
@@ -68,23 +68,34 @@ def _record(res, problem, method: str, i: int) -> dict:
     }
 
 
-def run_method(out: Path, problem, name: str, method, seeds: list[int], chunk: int, bar) -> None:
-    """Solve ``seeds`` not yet recorded, in fixed-size vectorised chunks, writing each record."""
-    todo = common.pending_seeds(out, name, seeds)
-    bar.update(len(seeds) - len(todo))
-    size = 1 if name in PROJECTION else max(1, min(chunk, len(seeds)))
+def batch_size(name: str, seeds: list[int], chunk: int) -> int:
+    """Seeds per vectorised solve: one for the projection baselines, else ``chunk`` (at most all seeds)."""
+    return 1 if name in PROJECTION else max(1, min(chunk, len(seeds)))
+
+
+def settings(problem, name: str, method, seeds: list[int], chunk: int) -> dict:
+    """Everything a record of ``name`` depends on besides its seed (its fingerprint covers this)."""
+    return {
+        "method": common.method_settings(method),
+        "problem": common.problem_settings(problem),
+        "batch": batch_size(name, seeds, chunk),
+    }
+
+
+def run_method(
+    run: common.Run, problem, name: str, method, todo: list[int], size: int, config: dict, bar
+) -> None:
+    """Solve the seeds in ``todo``, in vectorised chunks of ``size``, writing each record."""
     for part in common.chunks(todo, size):
         common.solve_and_record(
-            out, name, problem, method, part, size, lambda res, i: _record(res, problem, name, i)
+            run, name, config, problem, method, part, size, lambda res, i: _record(res, problem, name, i)
         )
         bar.update(len(part))
 
 
-def summarise(out: Path, groups: dict[str, list[int]]) -> dict:
+def summarise(recs_by_group: dict[str, list[dict]]) -> dict:
     rows = {}
-    for name, seeds in groups.items():
-        recs = [common.load_record(out, name, s) for s in seeds]
-        recs = [r for r in recs if r is not None]
+    for name, recs in recs_by_group.items():
         if not recs:
             continue
         cost = [common.to_float(r["cost"]) for r in recs]
@@ -134,14 +145,10 @@ def markdown(rows: dict) -> str:
     return common.markdown_table(header, body)
 
 
-def figures(out: Path, problem, groups: dict[str, list[int]]) -> None:
+def figures(out: Path, problem, recs: dict[str, list[dict]]) -> None:
     from ebmbd.plotting import trajectory_figure
 
     info = problem.info
-    recs = {
-        n: [r for r in (common.load_record(out, n, s) for s in seeds) if r is not None]
-        for n, seeds in groups.items()
-    }
 
     def panel(n, rs):
         paths = [np.asarray(r["states"]) for r in rs]
@@ -182,17 +189,13 @@ def figures(out: Path, problem, groups: dict[str, list[int]]) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    names = [m.strip() for m in args.methods.split(",") if m.strip()]
-    unknown = [m for m in names if m not in ORDER]
-    if unknown:
-        raise ValueError(f"unknown method(s) {unknown}; choose from {', '.join(ORDER)}")
+    names = common.parse_names(args.methods, ORDER, "--methods")
     if args.trajectories <= 0:
         raise ValueError(f"--trajectories must be positive, got {args.trajectories}")
     if args.projection_trajectories < 0:
         raise ValueError(f"--projection-trajectories must be >= 0, got {args.projection_trajectories}")
     if args.chunk <= 0:
         raise ValueError(f"--chunk must be positive, got {args.chunk}")
-    out = common.prepare_out_dir(args.out, force=args.force, resume=args.resume)
     problem = obstacles2d.problem()
     methods = obstacles2d.methods()
     groups = {}
@@ -200,16 +203,28 @@ def main(args: argparse.Namespace) -> int:
         count = args.projection_trajectories if n in PROJECTION else args.trajectories
         if count:
             groups[n] = list(range(count))
-    total = sum(len(s) for s in groups.values())
-    with tqdm(total=total, desc="table1", unit="traj") as bar:
-        for n, seeds in groups.items():
-            bar.set_postfix_str(n)
-            run_method(out, problem, n, methods[n], seeds, args.chunk, bar)
-    rows = summarise(out, groups)
-    md = markdown(rows)
-    common.write_json_atomic(out / "table1.json", {"settings": _settings(methods), "rows": rows})
-    common.write_text_atomic(out / "table1.md", md)
-    figures(out, problem, groups)
+    if not groups:
+        raise ValueError("nothing to run: every chosen method has 0 trajectories")
+    configs = {n: settings(problem, n, methods[n], seeds, args.chunk) for n, seeds in groups.items()}
+    with common.open_run(
+        args.out, "table1", force=args.force, resume=args.resume, recompute_stale=args.recompute_stale
+    ) as run:
+        out = run.out
+        # check every existing record before solving anything
+        todo = {n: run.pending(n, seeds, configs[n], REQUIRED) for n, seeds in groups.items()}
+        total = sum(len(s) for s in groups.values())
+        with tqdm(total=total, desc="table1", unit="traj") as bar:
+            bar.update(total - sum(len(t) for t in todo.values()))
+            for n in groups:
+                bar.set_postfix_str(n)
+                size = configs[n]["batch"]
+                run_method(run, problem, n, methods[n], todo[n], size, configs[n], bar)
+        recs = run.load(groups)
+        rows = summarise(recs)
+        md = markdown(rows)
+        common.write_json_atomic(out / "table1.json", {"settings": _settings(methods), "rows": rows})
+        common.write_text_atomic(out / "table1.md", md)
+        figures(out, problem, recs)
     print(md)
     print(f"wrote {out / 'table1.json'}, {out / 'table1.md'} and figures in {out}")
     return 0

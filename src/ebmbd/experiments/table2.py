@@ -44,10 +44,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--steps", type=int, default=None, help="override diffusion steps (default: Table II's)")
     p.add_argument("--no-extras", action="store_true", help="skip the iterate figure and the video")
-    p.add_argument("--out", required=True, help="output directory (created if missing)")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
-    g.add_argument("--force", action="store_true", help="discard previous records in --out")
+    common.add_run_arguments(p)
+
+
+REQUIRED = ("method", "seed", "cost", "margin", "feasible", "success", "outcome", "final_distance")
+REQUIRED += ("runtime_s", "states", "wrist")
 
 
 def outcome(success: bool, margin: float, inside: bool) -> str:
@@ -97,11 +98,20 @@ def _methods(args) -> dict:
     return {n: dataclasses.replace(m, **over) for n, m in uvms.methods().items()}
 
 
-def run(out: Path, problem, methods: dict, names: list[str], seeds: list[int], chunk: int) -> None:
-    """Solve every (method, seed) without a record, chunk by chunk, alternating methods."""
-    todo = {n: common.pending_seeds(out, n, seeds) for n in names}
+def settings(args, problem, method, seeds: list[int]) -> dict:
+    """Everything a record depends on besides its seed (its fingerprint covers this)."""
+    return {
+        "method": common.method_settings(method),
+        "problem": common.problem_settings(problem, backend=args.backend),
+        "batch": max(1, min(args.chunk, len(seeds))),
+    }
+
+
+def run(rd: common.Run, problem, methods: dict, names: list[str], seeds: list[int], configs: dict) -> None:
+    """Solve every (method, seed) without a valid record, chunk by chunk, alternating methods."""
+    todo = {n: rd.pending(n, seeds, configs[n], REQUIRED) for n in names}  # all checked up front
     total = len(names) * len(seeds)
-    size = max(1, min(chunk, len(seeds)))
+    size = configs[names[0]]["batch"]
     with tqdm(total=total, desc="table2", unit="traj") as bar:
         bar.update(total - sum(len(t) for t in todo.values()))
         for part in common.chunks(seeds, size):
@@ -111,16 +121,9 @@ def run(out: Path, problem, methods: dict, names: list[str], seeds: list[int], c
                     continue
                 bar.set_postfix_str(f"{n} seeds {mine[0]}..{mine[-1]}")
                 common.solve_and_record(
-                    out, n, problem, methods[n], mine, size, lambda res, i, n=n: _record(res, n, i)
+                    rd, n, configs[n], problem, methods[n], mine, size, lambda res, i, n=n: _record(res, n, i)
                 )
                 bar.update(len(mine))
-
-
-def _load(out: Path, groups: dict[str, list[int]]) -> dict[str, list[dict]]:
-    return {
-        n: [r for r in (common.load_record(out, n, s) for s in seeds) if r is not None]
-        for n, seeds in groups.items()
-    }
 
 
 def summarise(recs: dict[str, list[dict]]) -> dict:
@@ -282,10 +285,7 @@ def best_video(out: Path, problem, recs: list[dict]) -> Path | None:
 
 
 def main(args: argparse.Namespace) -> int:
-    names = [m.strip() for m in args.methods.split(",") if m.strip()]
-    unknown = [m for m in names if m not in ORDER]
-    if unknown:
-        raise ValueError(f"unknown method(s) {unknown}; choose from {', '.join(ORDER)}")
+    names = common.parse_names(args.methods, ORDER, "--methods")
     for flag in ("trajectories", "chunk", "horizon", "samples", "steps"):
         v = getattr(args, flag)
         if v is not None and v <= 0:
@@ -294,15 +294,25 @@ def main(args: argparse.Namespace) -> int:
 
     if args.backend not in BACKENDS:  # before --out is created: a rejected run leaves nothing behind
         raise ValueError(f"unknown backend {args.backend!r}; choose one of: {', '.join(BACKENDS)}")
-    out = common.prepare_out_dir(args.out, force=args.force, resume=args.resume)
     problem = _problem(args)
     methods = _methods(args)
     seeds = list(range(args.trajectories))
-    run(out, problem, methods, names, seeds, args.chunk)
-    groups = {n: seeds for n in names}
-    recs = _load(out, groups)
-    rows = summarise(recs)
-    md = markdown(rows)
+    configs = {n: settings(args, problem, methods[n], seeds) for n in names}
+    with common.open_run(
+        args.out, "table2", force=args.force, resume=args.resume, recompute_stale=args.recompute_stale
+    ) as r:
+        out = r.out
+        run(r, problem, methods, names, seeds, configs)
+        recs = r.load({n: seeds for n in names})
+        rows = summarise(recs)
+        md = markdown(rows)
+        written = _write_outputs(args, out, problem, methods, names, recs, rows, md)
+    print(md)
+    print(f"wrote {', '.join(written)} in {out}")
+    return 0
+
+
+def _write_outputs(args, out: Path, problem, methods: dict, names: list[str], recs, rows, md) -> list[str]:
     settings = {
         "problem": {
             "backend": args.backend,
@@ -323,6 +333,4 @@ def main(args: argparse.Namespace) -> int:
         video = best_video(out, problem, recs.get("eb-mbd", []))
         if video is not None:
             written.append(video.name)
-    print(md)
-    print(f"wrote {', '.join(written)} in {out}")
-    return 0
+    return written
