@@ -245,13 +245,14 @@ def _env():
     return env
 
 
-def test_two_reproduce_commands_on_one_out_at_once(tmp_path):
-    """The second is refused (also under --force) while the first runs; the first completes whole."""
+def test_two_reproduce_commands_on_one_out_at_once(tmp_path, capsys):
+    """The second is refused (also under --force) while the first runs; the first completes whole.
+
+    The first runs in a subprocess; the second, in this process, starts as soon as the first
+    holds its lock (a second subprocess would spend seconds importing JAX first)."""
     out = tmp_path / "o"
-    first_args = [*KAPPA[:5], "1,10", "--kappa-seeds", "3", "--kappa-samples", "16", "--kappa-steps", "10"]
-    cmd = [sys.executable, "-m", "ebmbd.cli"]
     first = subprocess.Popen(
-        [*cmd, *first_args, "--out", str(out)],
+        [sys.executable, "-m", "ebmbd.cli", *KAPPA, "--out", str(out)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -261,22 +262,24 @@ def test_two_reproduce_commands_on_one_out_at_once(tmp_path):
     while not ((out / ".lock").exists() and (out / ".lock").read_text().strip() == str(first.pid)):
         assert first.poll() is None, first.communicate()[1][-2000:]
         assert time.monotonic() - t0 < 120, "the first run never took its lock"
-        time.sleep(0.05)
-    second = subprocess.run(
-        [*cmd, *KAPPA, "--out", str(out), "--force"], capture_output=True, text=True, env=_env(), timeout=300
-    )
+        time.sleep(0.01)
+    rc_force = cli([*KAPPA, "--out", str(out), "--force"])
+    rc_resume = cli([*KAPPA, "--out", str(out), "--resume"])
     still_running = first.poll() is None
     _, err = first.communicate(timeout=600)
-    assert second.returncode == 2
-    assert second.stderr.strip().splitlines()[-1] == (
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert rc_force == rc_resume == 2
+    assert lines == 2 * [
         f"ebmbd: error: --out {out} is in use by another ebmbd run (pid {first.pid}); wait for it to "
         "finish or pick another --out (--force does not override this)"
-    )
-    assert still_running, "the refusal must have happened while the first run held the lock"
+    ]
+    assert still_running, "the refusals must have happened while the first run held the lock"
     assert first.returncode == 0, err[-2000:]
-    assert len(_recs(out)) == 3 * 3  # 2 κ values and MBD, 3 seeds each: nothing deleted
+    assert len(_recs(out)) == 2 * 2  # κ = 10 and MBD, 2 seeds each: nothing deleted
     rows = json.loads((out / "kappa_sweep.json").read_text())["rows"]
-    assert set(rows) == {"kappa=1", "kappa=10", "mbd"}
+    assert set(rows) == {"kappa=10", "mbd"}
+    # and after it, the directory is free again
+    assert cli([*KAPPA, "--out", str(out), "--resume"]) == 0
 
 
 # -- the output directory argument ------------------------------------------------------------------

@@ -19,16 +19,38 @@ def configure_cpu_devices() -> None:
 
     if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
         return
-    wanted = os.environ.get("EBMBD_CPU_DEVICES")
-    try:
-        count = int(wanted) if wanted else (os.cpu_count() or 1)
-    except ValueError:
-        raise ValueError(f"EBMBD_CPU_DEVICES must be an integer, got {wanted!r}") from None
-    if count < 1:
-        raise ValueError(f"EBMBD_CPU_DEVICES must be >= 1, got {count}")
+    count = _device_count()
+    if count is None:  # a bad setting: reported by check_environment() before any solve
+        return
     # RuntimeError: the backend is already initialised; AttributeError: an older JAX
     with contextlib.suppress(RuntimeError, AttributeError):
         jax.config.update("jax_num_cpu_devices", count)
+
+
+def _device_count() -> int | None:
+    """The CPU device count asked for: ``EBMBD_CPU_DEVICES`` or the core count; None if the setting is bad."""
+    wanted = os.environ.get("EBMBD_CPU_DEVICES")
+    if not wanted:
+        return os.cpu_count() or 1
+    try:
+        count = int(wanted)
+    except ValueError:
+        return None
+    return count if count >= 1 else None
+
+
+def check_environment() -> None:
+    """Raise a one-line ValueError if ``EBMBD_CPU_DEVICES`` is set to anything but a positive integer.
+
+    Importing ``ebmbd`` never fails on it (so the CLI can report it in one line); the solver
+    and the CLI call this before doing any work.
+    """
+    wanted = os.environ.get("EBMBD_CPU_DEVICES")
+    if wanted and _device_count() is None:
+        raise ValueError(
+            f"EBMBD_CPU_DEVICES must be a positive integer (CPU devices to use), got {wanted!r}; "
+            "unset it to use one device per core"
+        )
 
 
 @functools.cache

@@ -20,10 +20,14 @@ schedules ignore the measurements; adaptive ones use them.
 
 from __future__ import annotations
 
+import dataclasses
+import math
+import numbers
 from dataclasses import dataclass
 from typing import Any, Literal, NamedTuple
 
 import jax.numpy as jnp
+import numpy as np
 
 from ebmbd.diffusion import progress
 
@@ -43,33 +47,74 @@ def barrier_cost(constraints: jnp.ndarray, offset, hardness, aggregation: Aggreg
     ``aggregation="min"`` is the paper's b = -μ log(min_k g_k + c);
     ``"sum"`` is the interior-point form b = -μ Σ_k log(g_k + c), which keeps
     a gradient signal from every constraint, not only the closest one.
+
+    A constraint that never binds adds nothing: where g (an entry, for ``"sum"``) is +inf
+    the barrier (that entry's term) is 0, not -μ log(∞) = -∞; an empty constraint (K = 0)
+    gives b = 0 for every sample, so EB-MBD on an unconstrained problem is MBD.
     """
     if aggregation == "min":
         relaxed = aggregate_margin(constraints) + offset
         safe = jnp.where(relaxed > 0, relaxed, 1.0)
-        return jnp.where(relaxed > 0, -hardness * jnp.log(safe), jnp.inf)
+        b = jnp.where(relaxed > 0, -hardness * jnp.log(safe), jnp.inf)
+        return jnp.where(jnp.isposinf(relaxed), 0.0, b)
     if aggregation == "sum":
         relaxed = constraints + offset
-        safe = jnp.where(relaxed > 0, relaxed, 1.0)
+        unbound = jnp.isposinf(relaxed)
+        safe = jnp.where((relaxed > 0) & ~unbound, relaxed, 1.0)
         alive = jnp.all(relaxed > 0, axis=-1)
         return jnp.where(alive, -hardness * jnp.sum(jnp.log(safe), axis=-1), jnp.inf)
     raise ValueError(f"unknown aggregation {aggregation!r}; use 'min' or 'sum'")
 
 
 class Barrier:
-    """Base class for barrier schedules. Subclasses are frozen dataclasses."""
+    """Base class for barrier schedules. Subclasses are frozen dataclasses that define ``params``."""
 
     aggregation: Aggregation = "min"
+
+    def __new__(cls, *args, **kwargs):
+        if cls.params is Barrier.params:
+            raise TypeError(
+                f"{cls.__name__} defines no schedule: ebmbd.Barrier is the abstract base; use "
+                "ebmbd.EmergingBarrier(...) or ebmbd.AdaptiveBarrier(...), or subclass it and define "
+                "params(state, k, num_steps) -> (offset, hardness)"
+            )
+        return super().__new__(cls)
 
     def init_state(self, num_steps: int) -> Any:
         return ()
 
     def params(self, state: Any, k, num_steps: int) -> tuple[jnp.ndarray, jnp.ndarray]:
         """(offset c_s, hardness μ_s) for reverse step ``k``."""
-        raise NotImplementedError
+        raise NotImplementedError(f"{type(self).__name__} must define params(state, k, num_steps)")
 
     def update(self, state: Any, k, num_steps: int, constraints, alive_fraction) -> Any:
         return state
+
+
+def _check_real(owner, name: str, value, none_ok: bool = False) -> None:
+    """``value`` is a real number (not a bool, string or array) that stays finite in float32."""
+    if value is None and none_ok:
+        return
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(
+            f"{owner}: {name} must be a real number, got {type(value).__name__} {value!r}; "
+            f"pass e.g. {name}=float(...)"
+        )
+    v = float(value)  # NaN is left to each field's range check, which names the range
+    if math.isinf(v) or abs(v) > float(np.finfo(np.float32).max):
+        raise ValueError(f"{owner}: {name} must be finite (at most 3.4e38, float32's limit), got {value!r}")
+
+
+def _check_numbers(obj) -> None:
+    """Every numeric field of a barrier dataclass is a finite real number (or None where allowed)."""
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if f.name == "aggregation":
+            continue
+        if isinstance(f.default, bool):
+            continue
+        if isinstance(f.default, int | float) or "float" in str(f.type):
+            _check_real(type(obj).__name__, f.name, value, none_ok=f.default is None)
 
 
 def _check_aggregation(aggregation: str) -> None:
@@ -102,6 +147,7 @@ class EmergingBarrier(Barrier):
     aggregation: Aggregation = "min"
 
     def __post_init__(self):
+        _check_numbers(self)
         if not self.c_max >= 0:
             raise ValueError(f"c_max must be >= 0, got {self.c_max}; it is the initial offset c_S")
         if not self.kappa > 0:
@@ -252,6 +298,7 @@ class AdaptiveBarrier(Barrier):
     aggregation: Aggregation = "min"
 
     def __post_init__(self):
+        _check_numbers(self)
         for nm in ("target_alive", "initial_alive"):
             v = getattr(self, nm)
             if not 0 < v < 1:

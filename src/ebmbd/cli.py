@@ -70,6 +70,8 @@ def _solve(args) -> int:
     import ebmbd
     from ebmbd.envs import get_env
 
+    if args.plot is not None:  # checked before the solve, not after it
+        _check_plot_path(args.plot, args.env, args.force)
     env = get_env(args.env)
     problem = env.problem()
     methods = env.methods()
@@ -96,8 +98,6 @@ def _solve(args) -> int:
     )
     print(res.message)
     if args.plot:
-        if args.env != "obstacles2d":
-            raise ValueError("--plot is available for obstacles2d only")
         from ebmbd.plotting import trajectory_figure
 
         info = problem.info
@@ -118,6 +118,24 @@ def _solve(args) -> int:
         )
         print(f"wrote {args.plot}")
     return 0
+
+
+def _check_plot_path(plot: str, env: str, force: bool) -> None:
+    """``solve --plot PATH``: a writable .png path, not an existing file unless --force."""
+    if env != "obstacles2d":
+        raise ValueError("--plot is available for obstacles2d only")
+    path = Path(plot)
+    if not plot.strip() or path.suffix.lower() != ".png":
+        raise ValueError(f"--plot must name a .png file, got {plot!r}")
+    if path.is_dir():
+        raise ValueError(f"--plot {plot} is a directory; name a .png file")
+    if path.exists() and not force:
+        raise ValueError(f"--plot {plot} exists; pass --force to overwrite it")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise ValueError(f"--plot {plot}: directory {parent} does not exist; create it first")
+    if not os.access(parent, os.W_OK):
+        raise ValueError(f"--plot {plot}: directory {parent} is not writable")
 
 
 def _list(args) -> int:
@@ -155,6 +173,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--steps", type=_positive_int, help="override num_steps")
     s.add_argument("--temperature", type=float, help="override temperature λ")
     s.add_argument("--plot", help="write a PNG of the trajectory here (obstacles2d)")
+    s.add_argument("--force", action="store_true", help="overwrite the --plot file if it exists")
     s.set_defaults(func=_solve)
 
     r = sub.add_parser("reproduce", help="reproduce a table or figure of the paper")
@@ -184,6 +203,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
     previous = _terminate_as_interrupt()
     try:
+        from ebmbd._devices import check_environment
+
+        check_environment()  # EBMBD_CPU_DEVICES: one line, before any work
         return int(args.func(args) or 0)
     except (ValueError, TypeError, RunDirError) as e:
         print(f"ebmbd: error: {e}", file=sys.stderr)

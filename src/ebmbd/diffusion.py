@@ -52,7 +52,10 @@ def progress(k, num_steps: int) -> jnp.ndarray:
 
     Deviation from the authors' code, which uses ``k / S`` and so never reaches 1:
     we use ``k / (S - 1)`` so that offsets that vanish at progress 1 are exactly 0
-    on the final step, as Algorithm 1's c_0 = 0 requires.
+    on the final step, as Algorithm 1's c_0 = 0 requires. With ``num_steps = 1`` the
+    only step is the last one, so its progress is 1.
     """
+    if num_steps <= 1:
+        return jnp.ones_like(jnp.asarray(k, jnp.float32))
     # clipped: in float32, k * (1 / (S-1)) can round to 1 + ulp on the last step
-    return jnp.minimum(jnp.asarray(k, jnp.float32) / max(num_steps - 1, 1), 1.0)
+    return jnp.minimum(jnp.asarray(k, jnp.float32) / (num_steps - 1), 1.0)

@@ -36,9 +36,99 @@ class Evaluation(NamedTuple):
     constraints: jnp.ndarray
 
 
-def _as_entries(value) -> jnp.ndarray:
-    """Constraint output as a 1-D vector of entries."""
-    return jnp.atleast_1d(jnp.asarray(value))
+def _as_entries(value, dtype=None) -> jnp.ndarray:
+    """Constraint output as a 1-D float vector of entries (integer margins converted exactly)."""
+    v = jnp.atleast_1d(jnp.asarray(value))
+    return v.astype(dtype or jnp.result_type(float)) if not jnp.issubdtype(v.dtype, jnp.floating) else v
+
+
+def _float_dtype():
+    """The default float dtype: float32, or float64 under ``jax_enable_x64``."""
+    return jnp.result_type(float)
+
+
+def _check_output_dtype(name: str, out, what: str, integer_ok: bool) -> None:
+    """Reject outputs of ``name`` that are not real floats: bool always, complex always, int unless ok."""
+    dt = getattr(out, "dtype", None)
+    if dt is None:
+        return
+    if jnp.issubdtype(dt, jnp.bool_):
+        hint = (
+            " (a comparison such as x[0] > 5.0 gives no margin: return 5.0 - x[0] or x[0] - 5.0, "
+            ">= 0 where feasible)"
+            if name == "constraint"
+            else ""
+        )
+        raise TypeError(f"{name} must return {what}, got bool{hint}")
+    if jnp.issubdtype(dt, jnp.complexfloating):
+        raise TypeError(f"{name} must return {what}, got {dt} (complex); return the real part explicitly")
+    if jnp.issubdtype(dt, jnp.integer) and not integer_ok:
+        raise TypeError(f"{name} must return {what}, got {dt}; return floats, e.g. jnp.asarray(..., float)")
+    if not (jnp.issubdtype(dt, jnp.floating) or jnp.issubdtype(dt, jnp.integer)):
+        raise TypeError(f"{name} must return {what}, got {dt}")
+
+
+def _state_vector(x0) -> np.ndarray:
+    """``x0`` as a finite float64 vector, checked to be real and to fit the default float dtype."""
+    try:
+        a = np.asarray(x0)
+    except Exception as e:  # noqa: BLE001 - ragged lists, odd objects: say what x0 must be
+        raise TypeError(f"x0 must be a 1-D vector of real numbers, got {type(x0).__name__}: {e}") from None
+    if a.dtype.kind == "c":
+        raise TypeError(
+            "x0 must be real, got complex values (the imaginary part would be lost); pass x0.real"
+        )
+    if a.dtype.kind not in "iuf":
+        raise TypeError(f"x0 must be a 1-D vector of real numbers, got dtype {a.dtype}: {str(x0)[:60]}")
+    a = a.astype(np.float64)
+    if a.ndim != 1 or a.size == 0:
+        raise ValueError(f"x0 must be a non-empty 1-D state vector, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError("x0 contains NaN or inf")
+    dt = np.dtype(_float_dtype())
+    with np.errstate(over="ignore"):
+        fits = np.all(np.isfinite(a.astype(dt)))
+    if not fits:
+        raise ValueError(
+            f"x0 overflows {dt.name} (largest {np.finfo(dt).max:.3g}): {a.tolist()}; rescale the state, "
+            "or enable jax_enable_x64"
+        )
+    return a
+
+
+def _action_scale(value, action_dim: int):
+    """``action_scale`` as a float or an (action_dim,) array, positive and invertible in the float dtype."""
+    bad_type = isinstance(value, bool | str | bytes)
+    try:
+        a = None if bad_type else np.asarray(value)
+    except Exception:  # noqa: BLE001
+        a = None
+    if a is None or a.dtype.kind not in "iuf":
+        raise TypeError(
+            f"action_scale must be a positive number or a vector of {action_dim} positive numbers, "
+            f"got {type(value).__name__} {value!r}"
+        )
+    if a.ndim not in (0, 1) or (a.ndim == 1 and a.shape != (action_dim,)):
+        raise ValueError(
+            f"action_scale must be a scalar or have shape ({action_dim},) (one per action), "
+            f"got shape {a.shape}"
+        )
+    dt = np.dtype(_float_dtype())
+    with np.errstate(all="ignore"):
+        f = a.astype(dt)
+        inv = np.asarray(1.0, dt) / f
+    if not (
+        np.all(np.isfinite(a))
+        and np.all(a > 0)
+        and np.all(f > 0)
+        and np.all(np.isfinite(f))
+        and np.all(np.isfinite(inv))
+    ):
+        raise ValueError(
+            f"action_scale must be a positive number, finite and invertible in {dt.name} "
+            f"(u = y / action_scale), got {value!r}"
+        )
+    return float(a) if a.ndim == 0 else jnp.asarray(f)
 
 
 def _trace(name: str, fn, *args):
@@ -97,26 +187,23 @@ class TrajectoryProblem:
                 raise TypeError(f"{nm} must be callable, got {type(getattr(self, nm)).__name__}")
         _callable("constraint", self.constraint)
         _callable("trajectory_cost", self.trajectory_cost)
-        x0 = np.asarray(self.x0, dtype=np.float64)
-        if x0.ndim != 1 or x0.size == 0:
-            raise ValueError(f"x0 must be a non-empty 1-D state vector, got shape {x0.shape}")
-        if not np.all(np.isfinite(x0)):
-            raise ValueError("x0 contains NaN or inf")
+        x0 = _state_vector(self.x0)
         # default float dtype: float32, or float64 under jax_enable_x64 (no rounding of x0 then)
         object.__setattr__(self, "x0", jnp.asarray(x0, jnp.result_type(float)))
         for nm in ("horizon", "action_dim"):
             v = getattr(self, nm)
             if isinstance(v, bool) or not isinstance(v, int | np.integer) or v <= 0:
                 raise ValueError(f"{nm} must be a positive integer, got {v!r}")
-        if not (np.isfinite(self.action_scale) and self.action_scale > 0):
-            raise ValueError(f"action_scale must be a positive number, got {self.action_scale}")
+        object.__setattr__(self, "action_scale", _action_scale(self.action_scale, self.action_dim))
         self._check_signatures()
 
     def _check_signatures(self) -> None:
-        """Trace every callable once on abstract values: shape errors surface before any solve."""
+        """Trace every callable once on abstract values (in the default float dtype, float64 under
+        x64): shape and dtype errors surface, naming the function, before any solve compiles."""
         n, m = self.x0.shape[0], self.action_dim
-        x = jax.ShapeDtypeStruct((n,), jnp.float32)
-        u = jax.ShapeDtypeStruct((m,), jnp.float32)
+        dt = _float_dtype()
+        x = jax.ShapeDtypeStruct((n,), dt)
+        u = jax.ShapeDtypeStruct((m,), dt)
         try:
             nxt = jax.eval_shape(self.dynamics, x, u)
         except Exception as e:
@@ -126,6 +213,7 @@ class TrajectoryProblem:
                 f"dynamics must return the next state with the shape of x0 ({n},), "
                 f"got {getattr(nxt, 'shape', type(nxt).__name__)}"
             )
+        _check_output_dtype("dynamics", nxt, "floating-point states", integer_ok=False)
         for nm, fn, args in (
             ("stage_cost", self.stage_cost, (x, u)),
             ("terminal_cost", self.terminal_cost, (x,)),
@@ -133,16 +221,19 @@ class TrajectoryProblem:
             out = _trace(nm, fn, *args)
             if getattr(out, "shape", None) not in ((), (1,)):
                 raise ValueError(f"{nm} must return a scalar, got shape {getattr(out, 'shape', out)}")
+            _check_output_dtype(nm, out, "a real scalar", integer_ok=True)
         if self.constraint is not None:
             out = _trace("constraint", self.constraint, x)
             if len(out.shape) > 1:
                 raise ValueError(f"constraint must return a scalar or a vector, got {out.shape}")
+            _check_output_dtype("constraint", out, "real margins g (feasible where >= 0)", integer_ok=True)
         if self.trajectory_cost is not None:
-            xs = jax.ShapeDtypeStruct((self.horizon + 1, n), jnp.float32)
-            us = jax.ShapeDtypeStruct((self.horizon, m), jnp.float32)
+            xs = jax.ShapeDtypeStruct((self.horizon + 1, n), dt)
+            us = jax.ShapeDtypeStruct((self.horizon, m), dt)
             out = _trace("trajectory_cost", self.trajectory_cost, xs, us)
             if getattr(out, "shape", None) not in ((), (1,)):
                 raise ValueError(f"trajectory_cost must return a scalar, got shape {out.shape}")
+            _check_output_dtype("trajectory_cost", out, "a real scalar", integer_ok=True)
 
     @property
     def decision_shape(self) -> tuple[int, int]:
@@ -152,7 +243,7 @@ class TrajectoryProblem:
     def num_constraints(self) -> int:
         if self.constraint is None:
             return 0
-        x = jax.ShapeDtypeStruct(self.x0.shape, jnp.float32)
+        x = jax.ShapeDtypeStruct(self.x0.shape, _float_dtype())
         return int(np.prod(jax.eval_shape(self.constraint, x).shape, dtype=int))
 
     def actions(self, decision: jnp.ndarray) -> jnp.ndarray:
@@ -163,7 +254,7 @@ class TrajectoryProblem:
         """States x_0..x_H, shape (H+1, n), from physical actions (H, m)."""
 
         def step(x, u):
-            nxt = self.dynamics(x, u)
+            nxt = jnp.asarray(self.dynamics(x, u)).astype(x.dtype)  # e.g. float16 dynamics: one carry dtype
             return nxt, nxt
 
         _, xs = jax.lax.scan(step, self.x0.astype(actions.dtype), actions)
@@ -171,16 +262,17 @@ class TrajectoryProblem:
 
     def cost_of(self, states: jnp.ndarray, actions: jnp.ndarray) -> jnp.ndarray:
         """True J for one trajectory."""
+        dt = states.dtype
         if self.trajectory_cost is not None:
-            return jnp.reshape(self.trajectory_cost(states, actions), ())
-        stage = jax.vmap(self.stage_cost)(states[:-1], actions)
-        return jnp.sum(stage) + jnp.reshape(self.terminal_cost(states[-1]), ())
+            return jnp.reshape(self.trajectory_cost(states, actions), ()).astype(dt)
+        stage = jax.vmap(self.stage_cost)(states[:-1], actions).astype(dt)
+        return jnp.sum(stage) + jnp.reshape(self.terminal_cost(states[-1]), ()).astype(dt)
 
     def constraints_of(self, states: jnp.ndarray) -> jnp.ndarray:
         """Per-state constraint entries, shape (H+1, K)."""
         if self.constraint is None:
             return jnp.zeros((states.shape[0], 0), states.dtype)
-        return jax.vmap(lambda x: _as_entries(self.constraint(x)))(states)
+        return jax.vmap(lambda x: _as_entries(self.constraint(x), states.dtype))(states)
 
     def evaluate(self, decisions: jnp.ndarray) -> Evaluation:
         """Batch evaluation of ``decisions`` (N, H, m)."""
@@ -221,31 +313,34 @@ class Problem:
         _callable("constraint", self.constraint)
         if isinstance(self.dim, bool) or not isinstance(self.dim, int | np.integer) or self.dim <= 0:
             raise ValueError(f"dim must be a positive integer, got {self.dim!r}")
-        x = jax.ShapeDtypeStruct((self.dim,), jnp.float32)
+        x = jax.ShapeDtypeStruct((self.dim,), _float_dtype())
         out = _trace("cost", self.cost, x)
         if getattr(out, "shape", None) not in ((), (1,)):
             raise ValueError(f"cost must return a scalar, got shape {getattr(out, 'shape', out)}")
+        _check_output_dtype("cost", out, "a real scalar", integer_ok=True)
         if self.constraint is not None:
             out = _trace("constraint", self.constraint, x)
             if len(out.shape) > 1:
                 raise ValueError(f"constraint must return a scalar or a vector, got {out.shape}")
+            _check_output_dtype("constraint", out, "real margins g (feasible where >= 0)", integer_ok=True)
 
     @property
     def decision_shape(self) -> tuple[int]:
         return (self.dim,)
 
     def evaluate(self, decisions: jnp.ndarray) -> Evaluation:
-        cost = jax.vmap(lambda x: jnp.reshape(self.cost(x), ()))(decisions)
+        dt = decisions.dtype
+        cost = jax.vmap(lambda x: jnp.reshape(self.cost(x), ()).astype(dt))(decisions)
         if self.constraint is None:
             cons = jnp.zeros((decisions.shape[0], 0), decisions.dtype)
         else:
-            cons = jax.vmap(lambda x: _as_entries(self.constraint(x)))(decisions)
+            cons = jax.vmap(lambda x: _as_entries(self.constraint(x), dt))(decisions)
         return Evaluation(cost, cons)
 
     def constraint_vector(self, decision: jnp.ndarray) -> jnp.ndarray:
         if self.constraint is None:
             return jnp.zeros((0,), decision.dtype)
-        return _as_entries(self.constraint(decision))
+        return _as_entries(self.constraint(decision), decision.dtype)
 
     def outputs(self, decision: jnp.ndarray) -> dict[str, jnp.ndarray]:
         return {"x": decision}

@@ -209,6 +209,9 @@ def _keys(seeds) -> jnp.ndarray:
 
 
 def _check(problem, method) -> None:
+    from ebmbd._devices import check_environment
+
+    check_environment()
     if not isinstance(method, Method):
         raise TypeError(
             f"method must be an ebmbd method such as ebmbd.EBMBD(...), got {type(method).__name__}"
@@ -226,18 +229,38 @@ def _check(problem, method) -> None:
 
 def _seed_int(seed) -> int:
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
-        raise TypeError(f"seeds must be integers, got {seed!r}")
+        raise TypeError(f"seeds must be integers, got {type(seed).__name__} {seed!r}")
     if not 0 <= int(seed) < 2**32:
         raise ValueError(f"seeds must be in [0, 2**32), got {seed}")
     return int(seed)
 
 
+def _seed_list(seeds) -> list[int]:
+    if isinstance(seeds, int | np.integer | str | bytes) or not isinstance(seeds, Iterable):
+        raise TypeError(
+            f"seeds must be an iterable of integers such as range({seeds!r}) or [0, 1, 2], "
+            f"got {type(seeds).__name__} {seeds!r}"
+        )
+    return [_seed_int(s) for s in seeds]
+
+
 def _message(
-    status: int, margin: float, nan_count: int, dead_steps: int, num_steps: int, decision_nan: bool = False
+    status: int,
+    margin: float,
+    nan_count: int,
+    dead_steps: int,
+    num_steps: int,
+    decision_nan: bool = False,
+    cost: float | None = None,
 ) -> str:
     text = STATUS_TEXT[int(status)]
     if status == STATUS_INFEASIBLE:
         text += f"; returned the final iterate with margin {margin:.4g}"
+        if cost is not None and math.isinf(cost) and not decision_nan:
+            text += (
+                f"; its cost is {cost} (the cost overflowed, or the cost function returned inf), and no "
+                "sample with an infinite cost counts as feasible: rescale the cost"
+            )
     notes = []
     if decision_nan:
         notes.append("the returned decision itself evaluates to NaN, reported as cost inf and margin -inf")
@@ -261,11 +284,20 @@ def _to_result(out, seeds, runtime, compile_s, num_steps, batch: bool) -> SolveR
     named = {k: outputs.pop(k, None) for k in ("actions", "states", "x")}
     status = out["status"]
     if batch:
-        cols = (status, out["margin"], out["nan_count"], out["dead_steps"], out["decision_nan"])
-        message = [_message(s, m, n, d, num_steps, bool(dn)) for s, m, n, d, dn in zip(*cols, strict=True)]
+        cols = (status, out["margin"], out["nan_count"], out["dead_steps"], out["decision_nan"], out["cost"])
+        message = [
+            _message(s, m, n, d, num_steps, bool(dn), float(c))
+            for s, m, n, d, dn, c in zip(*cols, strict=True)
+        ]
     else:
         message = _message(
-            status, out["margin"], out["nan_count"], out["dead_steps"], num_steps, bool(out["decision_nan"])
+            status,
+            out["margin"],
+            out["nan_count"],
+            out["dead_steps"],
+            num_steps,
+            bool(out["decision_nan"]),
+            float(out["cost"]),
         )
     return SolveResult(
         decision=out["decision"],
@@ -315,10 +347,10 @@ def solve_batch(
     Every field of the result has a leading seed axis; ``runtime_s`` is the
     batch's wall time divided by the number of seeds (time per trajectory).
     """
+    seeds = _seed_list(seeds)
     if getattr(method, "direct", False):  # a direct solver such as ebmbd.DirectNLP: one solve per seed
-        return method.solve_batch(problem, [_seed_int(s) for s in seeds])
+        return method.solve_batch(problem, seeds)
     _check(problem, method)
-    seeds = [_seed_int(s) for s in seeds]
     if not seeds:
         raise ValueError("seeds is empty; pass at least one seed, e.g. seeds=range(10)")
     fn, compile_s, sharding, batch = _compiled(problem, method, len(seeds), diagnostics)

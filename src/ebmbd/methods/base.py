@@ -17,6 +17,8 @@ reverse steps from the first.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import numbers
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
@@ -34,13 +36,70 @@ def positive_int(name: str, value) -> None:
         raise ValueError(f"{name} must be a positive integer, got {value!r}")
 
 
+def _float_limits() -> tuple[float, float]:
+    """(smallest positive, largest finite) of the default float dtype (float32, float64 under x64)."""
+    info = np.finfo(jnp.result_type(float))
+    return float(info.tiny), float(info.max)
+
+
+def real_number(name: str, value) -> float:
+    """``value`` as a float: a real number (not a bool, string or array) whose magnitude, if finite,
+    does not overflow the float dtype (1e39 would become inf in float32). NaN and ±inf are left to
+    each field's own range check, which names the valid range."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(
+            f"{name} must be a real number, got {type(value).__name__} {value!r}; pass e.g. {name}=float(...)"
+        )
+    v = float(value)
+    if math.isfinite(v) and abs(v) > _float_limits()[1]:
+        raise ValueError(
+            f"{name} = {value!r} overflows {jnp.result_type(float).name} (largest {_float_limits()[1]:.3g})"
+        )
+    return v
+
+
 def positive_float(name: str, value) -> None:
+    """A finite real number > 0 that does not round to 0 in the float dtype."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(
+            f"{name} must be a positive finite number, got {type(value).__name__} {value!r}; "
+            f"pass e.g. {name}=float(...)"
+        )
+    v = float(value)
+    tiny, big = _float_limits()
+    if not (math.isfinite(v) and tiny <= v <= big):
+        raise ValueError(
+            f"{name} must be a positive finite number between {tiny:.3g} and {big:.3g} "
+            f"({jnp.result_type(float).name}), got {value!r}"
+        )
+
+
+_HOOKS = ("init", "sample", "update", "iterate")
+
+
+def _check_fields(method) -> None:
+    """Every numeric field is a plain real number: a string fails later, an array is unhashable."""
+    for f in dataclasses.fields(method):
+        value = getattr(method, f.name)
+        is_float = isinstance(f.default, float) or "float" in str(f.type)
+        if is_float and not (value is None and f.default is None):
+            real_number(f.name, value)
     try:
-        ok = float(value) > 0 and float(value) < float("inf")
-    except (TypeError, ValueError):
-        ok = False
-    if not ok:
-        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+        hash(method)
+    except TypeError:
+        bad = [f.name for f in dataclasses.fields(method) if not _hashable(getattr(method, f.name))]
+        raise TypeError(
+            f"{type(method).__name__}: {', '.join(bad) or 'a field'} must be a plain value (number, string, "
+            "tuple), not an array or list; pass e.g. float(x) or tuple(x)"
+        ) from None
+
+
+def _hashable(v) -> bool:
+    try:
+        hash(v)
+    except TypeError:
+        return False
+    return True
 
 
 def feasible_mask(evaluation: Evaluation) -> jnp.ndarray:
@@ -75,6 +134,13 @@ class Method:
     name: ClassVar[str] = "method"
 
     def __post_init__(self):
+        missing = [h for h in _HOOKS if getattr(type(self), h) is getattr(Method, h)]
+        if missing:
+            raise TypeError(
+                f"{type(self).__name__} is not a usable method: ebmbd.Method is the abstract base and "
+                f"{', '.join(missing)} are not defined; use ebmbd.EBMBD(...), ebmbd.MBD(...) or another "
+                "method of ebmbd.REGISTRY, or subclass Method and define init, sample, update and iterate"
+            )
         positive_int("num_samples", self.num_samples)
         positive_int("num_steps", self.num_steps)
         if isinstance(self.fallback_window, bool) or not isinstance(self.fallback_window, numbers.Real):
@@ -84,6 +150,7 @@ class Method:
         if self.output_rule not in ("iterate", "lowest-cost"):
             raise ValueError(f"output_rule must be 'iterate' or 'lowest-cost', got {self.output_rule!r}")
         check_generator(self.noise)
+        _check_fields(self)
 
     def init(self, shape: tuple[int, ...], key) -> Any:
         raise NotImplementedError
