@@ -68,16 +68,18 @@ def _solve(args) -> int:
     import numpy as np
 
     import ebmbd
+    from ebmbd import presets
     from ebmbd.envs import get_env
 
     env = get_env(args.env)
-    problem = env.problem()
     methods = env.methods()
-    if args.method not in methods:
+    if args.method not in methods and args.method not in presets.PRESETS:
         raise ValueError(
-            f"unknown method {args.method!r} for {args.env}; choose one of: {', '.join(methods)}"
+            f"unknown method {args.method!r}; choose one of: {', '.join(presets.PRESETS)} (ebmbd list)"
         )
-    method = methods[args.method]
+    problem = env.problem()
+    # the task's own configuration where it has one, else the preset at the task's budget
+    method = methods.get(args.method) or presets.method(args.method, **presets.budget_of(methods["eb-mbd"]))
     overrides = {
         k: v
         for k, v in (
@@ -87,6 +89,10 @@ def _solve(args) -> int:
         )
         if v is not None
     }
+    unknown = sorted(set(overrides) - {f.name for f in dataclasses.fields(method)})
+    if unknown:
+        flags = {"num_samples": "--samples", "num_steps": "--steps", "temperature": "--temperature"}
+        raise ValueError(f"{', '.join(flags[k] for k in unknown)} does not apply to method {args.method!r}")
     if overrides:
         method = dataclasses.replace(method, **overrides)
     res = ebmbd.solve(problem, method, seed=args.seed)
@@ -122,9 +128,9 @@ def _solve(args) -> int:
 
 def _list(args) -> int:
     from ebmbd.envs import ENVIRONMENTS
-    from ebmbd.methods import REGISTRY
+    from ebmbd.presets import PRESETS
 
-    print("methods:      " + ", ".join(REGISTRY))
+    print("methods:      " + ", ".join(PRESETS))
     print("environments: " + ", ".join(ENVIRONMENTS))
     print("reproduce:    " + ", ".join(REPRODUCERS))
     return 0

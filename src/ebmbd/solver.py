@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import time
+import weakref
 from collections.abc import Iterable
 from functools import partial
 
@@ -31,7 +32,7 @@ import numpy as np
 
 from ebmbd._devices import compiler_options
 from ebmbd.barriers import aggregate_margin
-from ebmbd.methods.base import Method, feasible_mask
+from ebmbd.methods.base import DirectSolver, Method, feasible_mask
 from ebmbd.problems import Evaluation
 from ebmbd.result import (
     STATUS_FALLBACK_SAMPLE,
@@ -67,14 +68,47 @@ def _masked_mean(values, mask):
     return jnp.where(n > 0, jnp.sum(jnp.where(mask, values, 0.0)) / jnp.maximum(n, 1), jnp.nan)
 
 
-def run(problem, method: Method, key, diagnostics: bool = False):
-    """The reverse process for one seed; pure and traceable. Returns a dict of arrays."""
+def output_rule(
+    iterate_cost, iterate_margin, sample_cost, sample_margin, have_sample, rule: str = "iterate"
+) -> tuple[jnp.ndarray, jnp.ndarray, jnp.ndarray]:
+    """The output rule: which of the final iterate and the best late sample is returned.
+
+    Pure and traceable. Costs and aggregated margins are scalars recomputed on the two
+    candidates; ``have_sample`` says whether a feasible sample was seen in the
+    fallback window at all. ``rule`` is the method's ``output_rule``.
+
+    Returns ``(use_sample, feasible, status)``: whether the sample is returned,
+    whether the returned candidate is feasible (margin >= 0, finite cost), and its
+    status code (``ebmbd.result.STATUS_*``).
+    """
+    iterate_feasible = (iterate_margin >= 0) & jnp.isfinite(iterate_cost)
+    use_sample = ~iterate_feasible & have_sample
+    if rule == "lowest-cost":
+        use_sample = use_sample | (iterate_feasible & have_sample & (sample_cost < iterate_cost))
+    cost = jnp.where(use_sample, sample_cost, iterate_cost)
+    margin = jnp.where(use_sample, sample_margin, iterate_margin)
+    feasible = (margin >= 0) & jnp.isfinite(cost)
+    status = jnp.where(
+        feasible,
+        jnp.where(
+            use_sample,
+            jnp.where(iterate_feasible, STATUS_LOWER_COST_SAMPLE, STATUS_FALLBACK_SAMPLE),
+            STATUS_ITERATE,
+        ),
+        STATUS_INFEASIBLE,
+    )
+    return use_sample, feasible, status
+
+
+def step_fn(problem, method: Method, window_start: int, diagnostics: bool = False):
+    """One reverse step as a ``jax.lax.scan`` body.
+
+    The carry is ``(state, key, best_cost, best_x)``: the method's state, the
+    random key, and the lowest cost and decision of the feasible samples seen
+    from step ``window_start`` on. The body draws samples, evaluates them, marks
+    NaN rows dead, updates the method state and returns one history record.
+    """
     shape = tuple(problem.decision_shape)
-    num_steps = method.num_steps
-    window_start = num_steps - max(1, math.ceil(method.fallback_window * num_steps))
-    key, init_key = jax.random.split(key)
-    state = method.init(shape, init_key)
-    dtype = method.iterate(state).dtype
 
     def body(carry, k):
         state, key, best_cost, best_x = carry
@@ -82,17 +116,16 @@ def run(problem, method: Method, key, diagnostics: bool = False):
         samples = method.sample(state, k, sample_key, shape)
         ev, nan = sanitize(problem.evaluate(samples))
         offset, hardness = method.relaxation(state, k)
-        alive = method.alive(state, k, ev) & ~nan
         feasible = feasible_mask(ev)
 
-        in_window = k >= window_start
-        cand = jnp.where(feasible & in_window, ev.cost, jnp.inf)
+        cand = jnp.where(feasible & (k >= window_start), ev.cost, jnp.inf)
         i = jnp.argmin(cand)
         better = cand[i] < best_cost
         best_cost = jnp.where(better, cand[i], best_cost)
         best_x = jnp.where(better, samples[i], best_x)
 
-        state = method.update(state, k, samples, ev, problem)
+        state, alive = method.step(state, k, samples, ev, problem)
+        alive = alive & ~nan
         rec = {
             "alive_fraction": jnp.mean(alive),
             "feasible_fraction": jnp.mean(feasible),
@@ -111,35 +144,36 @@ def run(problem, method: Method, key, diagnostics: bool = False):
             rec["iterates"] = x
         return (state, key, best_cost, best_x), rec
 
+    return body
+
+
+def run(problem, method: Method, key, diagnostics: bool = False):
+    """The reverse process for one seed; pure and traceable. Returns a dict of arrays."""
+    shape = tuple(problem.decision_shape)
+    num_steps = method.num_steps
+    window_start = num_steps - max(1, math.ceil(method.fallback_window * num_steps))
+    key, init_key = jax.random.split(key)
+    state = method.init(shape, init_key)
+    dtype = method.iterate(state).dtype
+
+    body = step_fn(problem, method, window_start, diagnostics)
     init = (state, key, jnp.asarray(jnp.inf, dtype), jnp.zeros(shape, dtype))
     (state, _, best_cost, best_x), hist = jax.lax.scan(body, init, jnp.arange(num_steps))
 
     final = method.iterate(state)
     ev, final_nan = sanitize(problem.evaluate(jnp.stack([final, best_x])))
     margins = aggregate_margin(ev.constraints)
-    iterate_feasible = (margins[0] >= 0) & jnp.isfinite(ev.cost[0])
-    use_best = ~iterate_feasible & jnp.isfinite(best_cost)
-    if method.output_rule == "lowest-cost":
-        use_best = use_best | (iterate_feasible & jnp.isfinite(best_cost) & (ev.cost[1] < ev.cost[0]))
+    use_best, feasible, status = output_rule(
+        ev.cost[0], margins[0], ev.cost[1], margins[1], jnp.isfinite(best_cost), method.output_rule
+    )
     pick = jnp.where(use_best, 1, 0)
     decision = jnp.where(use_best, best_x, final)
-    cost, margin = ev.cost[pick], margins[pick]
-    feasible = (margin >= 0) & jnp.isfinite(cost)
-    status = jnp.where(
-        feasible,
-        jnp.where(
-            use_best,
-            jnp.where(iterate_feasible, STATUS_LOWER_COST_SAMPLE, STATUS_FALLBACK_SAMPLE),
-            STATUS_ITERATE,
-        ),
-        STATUS_INFEASIBLE,
-    )
     out = {
         "decision": decision,
-        "cost": cost,
-        "margin": margin,
+        "cost": ev.cost[pick],
+        "margin": margins[pick],
         "feasible": feasible,
-        "iterate_feasible": iterate_feasible,
+        "iterate_feasible": (margins[0] >= 0) & jnp.isfinite(ev.cost[0]),
         "status": status,
         "nan_count": jnp.sum(hist.pop("nan_count")),
         "dead_steps": jnp.sum(hist["alive_fraction"] == 0),
@@ -150,7 +184,54 @@ def run(problem, method: Method, key, diagnostics: bool = False):
     return out
 
 
-_CACHE: dict = {}
+class _CompileCache:
+    """Compiled solves per problem, held through weak references to the problem.
+
+    ``weak[problem][(method, num_seeds, diagnostics)] = (compiled, sharding, batch)``:
+    when the problem is garbage-collected its compiled programs go with it. A
+    problem that cannot be weakly referenced or hashed is held strongly in
+    ``strong``, keyed by ``id`` (freed by :func:`clear_cache`). Iterating yields one
+    ``(id(problem), method, num_seeds, diagnostics)`` per entry.
+    """
+
+    def __init__(self) -> None:
+        self.weak: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+        self.strong: dict = {}
+
+    def get(self, problem, key):
+        try:
+            return self.weak.get(problem, {}).get(key)
+        except TypeError:
+            hit = self.strong.get((id(problem), key))
+            return hit[1] if hit is not None and hit[0] is problem else None
+
+    def put(self, problem, key, value) -> None:
+        try:
+            self.weak.setdefault(problem, {})[key] = value
+        except TypeError:
+            self.strong[(id(problem), key)] = (problem, value)
+
+    def clear(self) -> None:
+        self.weak.clear()
+        self.strong.clear()
+
+    def __iter__(self):
+        for problem, programs in list(self.weak.items()):
+            for key in programs:
+                yield (id(problem), *key)
+        for pid, key in list(self.strong):
+            yield (pid, *key)
+
+    def __len__(self) -> int:
+        return sum(len(v) for v in list(self.weak.values())) + len(self.strong)
+
+
+_CACHE = _CompileCache()
+
+
+def clear_cache() -> None:
+    """Drop every compiled solve; the next ``solve``/``solve_batch`` compiles again."""
+    _CACHE.clear()
 
 
 def _calls_host(fn, arg) -> bool:
@@ -180,10 +261,10 @@ def _compiled(problem, method: Method, num_seeds: int | None, diagnostics: bool)
     Returns ``(fn, compile_s, sharding, batch)``: a sharded batch is padded to
     ``batch`` keys, a multiple of the device count (the padding is dropped).
     """
-    cache_key = (id(problem), method, num_seeds, diagnostics)
-    hit = _CACHE.get(cache_key)
-    if hit is not None and hit[0] is problem:
-        return hit[1], 0.0, hit[2], hit[3]
+    cache_key = (method, num_seeds, diagnostics)
+    hit = _CACHE.get(problem, cache_key)
+    if hit is not None:
+        return hit[0], 0.0, hit[1], hit[2]
     fn = partial(run, problem, method, diagnostics=diagnostics)
     sharding, batch = None, num_seeds
     if num_seeds is not None:
@@ -200,7 +281,7 @@ def _compiled(problem, method: Method, num_seeds: int | None, diagnostics: bool)
     jitted = jax.jit(fn) if sharding is None else jax.jit(fn, in_shardings=sharding)
     compiled = jitted.lower(arg).compile(compiler_options=compiler_options(problem) or None)
     compile_s = time.perf_counter() - t0
-    _CACHE[cache_key] = (problem, compiled, sharding, batch)
+    _CACHE.put(problem, cache_key, (compiled, sharding, batch))
     return compiled, compile_s, sharding, batch
 
 
@@ -286,17 +367,19 @@ def _to_result(out, seeds, runtime, compile_s, num_steps, batch: bool) -> SolveR
     )
 
 
-def solve(problem, method: Method, seed: int = 0, *, diagnostics: bool = False) -> SolveResult:
+def solve(problem, method: Method | DirectSolver, seed: int = 0, *, diagnostics: bool = False) -> SolveResult:
     """Solve ``problem`` with ``method`` from one seed.
 
     Args:
         problem: a ``TrajectoryProblem``, ``Problem`` or environment problem.
-        method: ``MBD``, ``EBMBD``, ``ProjectedMBD``, ``DPCCMBD`` or any registered method.
+        method: a sampling method (``MBD``, ``EBMBD``, ``ProjectedMBD``, ``DPCCMBD``, ``MPPI``,
+            ``CEM``, any :class:`~ebmbd.methods.base.Method`), or a solver with its own
+            entry points (:class:`~ebmbd.methods.base.DirectSolver`, e.g. ``DirectNLP``).
         seed: integer seed; the same seed gives the same result.
         diagnostics: also record the iterate's cost, margin and value at every step
             (one extra evaluation per step).
     """
-    if getattr(method, "direct", False):  # a direct solver such as ebmbd.DirectNLP: no sampling loop
+    if not isinstance(method, Method) and isinstance(method, DirectSolver):  # no sampling loop
         return method.solve(problem, _seed_int(seed))
     _check(problem, method)
     seed = _seed_int(seed)
@@ -308,14 +391,14 @@ def solve(problem, method: Method, seed: int = 0, *, diagnostics: bool = False) 
 
 
 def solve_batch(
-    problem, method: Method, seeds: Iterable[int] = range(8), *, diagnostics: bool = False
+    problem, method: Method | DirectSolver, seeds: Iterable[int] = range(8), *, diagnostics: bool = False
 ) -> SolveResult:
     """Solve from many seeds at once, vectorised over seeds with one compilation.
 
     Every field of the result has a leading seed axis; ``runtime_s`` is the
     batch's wall time divided by the number of seeds (time per trajectory).
     """
-    if getattr(method, "direct", False):  # a direct solver such as ebmbd.DirectNLP: one solve per seed
+    if not isinstance(method, Method) and isinstance(method, DirectSolver):  # one solve per seed
         return method.solve_batch(problem, [_seed_int(s) for s in seeds])
     _check(problem, method)
     seeds = [_seed_int(s) for s in seeds]

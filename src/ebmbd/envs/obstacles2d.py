@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ebmbd.envs.circle_nlp import CircleFieldNLP
 from ebmbd.problems import Evaluation, TrajectoryProblem
 
 GRID_X = tuple(float(x) for x in range(-6, 9, 2))
@@ -324,6 +325,7 @@ def problem(
             "vector_constraint": bool(vector_constraint),
             "sdf_grid": grid,
             "lattice": lattice_of(circles),
+            "nlp": CircleFieldNLP(circles, start, target_arr, "point", float(step_size)),
         },
     )
 
@@ -335,13 +337,7 @@ def final_distance(states: np.ndarray, target: Sequence[float] = (5.0, 3.0)) -> 
 
 def methods() -> dict:
     """The configured methods of the paper's Table I."""
-    from ebmbd.barriers import EmergingBarrier
-    from ebmbd.methods import DPCCMBD, EBMBD, MBD, ProjectedMBD
+    from ebmbd import presets
 
-    common = dict(num_samples=350, num_steps=100, temperature=0.01)
-    return {
-        "mbd": MBD(**common),
-        "eb-mbd": EBMBD(**common, barrier=EmergingBarrier(c_max=0.8, kappa=0.31, mu=1.0)),
-        "projected-mbd": ProjectedMBD(**common),
-        "dpcc-mbd": DPCCMBD(**common),
-    }
+    names = ("mbd", "eb-mbd", "projected-mbd", "dpcc-mbd")
+    return {n: presets.method(n, **presets.TABLE1_BUDGET) for n in names}

@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ebmbd.envs import obstacles2d
+from ebmbd.envs.circle_nlp import CircleFieldNLP
 from ebmbd.problems import TrajectoryProblem
 
 BOX_MARGIN = 3.0
@@ -135,7 +136,13 @@ def unicycle_problem(
         action_scale=action_scale,
         trajectory_cost=trajectory_cost,
         name="unicycle",
-        info={"circles": circles, "start": start, "target": target_arr, "radius": None},
+        info={
+            "circles": circles,
+            "start": start,
+            "target": target_arr,
+            "radius": None,
+            "nlp": CircleFieldNLP(circles, start, target_arr, "unicycle", float(v_max), float(omega_max)),
+        },
     )
 
 
@@ -165,12 +172,6 @@ def problem(
 
 def methods() -> dict:
     """EB-MBD with the adaptive barrier and the paper's fixed one, at Table I sizes."""
-    from ebmbd.barriers import AdaptiveBarrier, EmergingBarrier
-    from ebmbd.methods import EBMBD, MBD
+    from ebmbd import presets
 
-    common = dict(num_samples=350, num_steps=100, temperature=0.01)
-    return {
-        "mbd": MBD(**common),
-        "eb-mbd": EBMBD(**common, barrier=EmergingBarrier(c_max=0.8, kappa=0.31, mu=1.0)),
-        "eb-mbd-adaptive": EBMBD(**common, barrier=AdaptiveBarrier()),
-    }
+    return {n: presets.method(n, **presets.TABLE1_BUDGET) for n in ("mbd", "eb-mbd", "eb-mbd-adaptive")}

@@ -99,44 +99,18 @@ def build_problem(task: str, field_seed: int, vector: bool = False):
 
 
 def build_method(name: str, task: str):
-    """The method ``name`` for ``task`` (no per-task tuning; on UVMS Table II budget, rule and noise)."""
-    from ebmbd.barriers import AdaptiveBarrier, EmergingBarrier
-    from ebmbd.methods import CEM, EBMBD, MBD, MPPI
-    from ebmbd.methods.nlp import DirectNLP
+    """The preset ``name`` for ``task`` (no per-task tuning; on UVMS Table II budget, rule and noise)."""
+    from ebmbd import presets
 
+    if name not in METHODS:
+        raise ValueError(f"unknown method {name!r}; choose from {', '.join(METHODS)}")
     if task == "uvms":
         uvms = importlib.import_module("ebmbd.envs.uvms").methods()
         if name in uvms:
             return uvms[name]
-        ref = uvms["eb-mbd"]  # every method gets Table II's budget, output rule and noise generator
-        size = dict(
-            num_samples=ref.num_samples, num_steps=ref.num_steps, output_rule=ref.output_rule, noise=ref.noise
-        )
-        temperature = ref.temperature
-    else:
-        size = dict(num_samples=350, num_steps=100)
-        temperature = 0.01
-    if name == "mbd":
-        return MBD(**size, temperature=temperature)
-    if name == "eb-mbd":
-        return EBMBD(**size, temperature=temperature, barrier=EmergingBarrier(c_max=0.8, kappa=0.31, mu=1.0))
-    if name == "eb-mbd-adaptive":
-        return EBMBD(**size, temperature=temperature, barrier=AdaptiveBarrier())
-    if name == "eb-mbd-adaptive-sum":
-        return EBMBD(**size, temperature=temperature, barrier=AdaptiveBarrier(aggregation="sum"))
-    if name == "mppi":
-        return MPPI(**size, temperature=temperature)
-    if name == "mppi-penalty":
-        return MPPI(**size, temperature=temperature, constraint_mode="penalty")
-    if name == "cem":
-        return CEM(**size)
-    if name == "direct-nlp":
-        return DirectNLP(dynamics="exact", init="straight")
-    if name == "direct-nlp-warm":
-        return DirectNLP(dynamics="exact", init="eb-mbd")
-    if name == "direct-nlp-si":
-        return DirectNLP(dynamics="single_integrator", init="straight")
-    raise ValueError(f"unknown method {name!r}; choose from {', '.join(METHODS)}")
+        # every method gets Table II's budget, output rule and noise generator
+        return presets.method(name, **presets.budget_of(uvms["eb-mbd"]))
+    return presets.method(name, **presets.TABLE1_BUDGET)
 
 
 def supported(name: str, task: str) -> bool:

@@ -309,13 +309,13 @@ def mountain(out: Path, args) -> dict:
 
 
 def kappa_methods(kappas, num_samples: int, num_steps: int) -> dict:
-    """The authors' κ-sweep configuration (numbers.md): μ = 10, c_max = 0.8, λ = 0.01; plus MBD."""
-    from ebmbd.barriers import EmergingBarrier
+    """The authors' κ-sweep configuration: μ = 10, c_max = 0.8, λ = 0.01; plus MBD."""
     from ebmbd.methods import EBMBD, MBD
+    from ebmbd.presets import FIGURE_2D_BARRIER
 
     base = dict(num_samples=num_samples, num_steps=num_steps, temperature=0.01)
     out = {
-        f"kappa={k:g}": EBMBD(**base, barrier=EmergingBarrier(c_max=0.8, kappa=k, mu=10.0)) for k in kappas
+        f"kappa={k:g}": EBMBD(**base, barrier=dataclasses.replace(FIGURE_2D_BARRIER, kappa=k)) for k in kappas
     }
     out["mbd"] = MBD(**base)
     return out
@@ -645,15 +645,12 @@ def _plot_bound(out: Path, results: dict, consts: dict, n_seeds: int) -> None:
 
 
 def iterates_methods() -> dict:
-    """The authors' figure settings (numbers.md): 440 samples, λ = 0.1, μ = 10, κ = 0.4."""
-    from ebmbd.barriers import EmergingBarrier
+    """The authors' figure settings: 440 samples, λ = 0.1, μ = 10, κ = 0.4."""
     from ebmbd.methods import EBMBD, MBD
+    from ebmbd.presets import FIGURE_2D_BARRIER
 
     base = dict(num_samples=440, num_steps=100, temperature=0.1)
-    return {
-        "mbd": MBD(**base),
-        "eb-mbd": EBMBD(**base, barrier=EmergingBarrier(c_max=0.8, kappa=0.4, mu=10.0)),
-    }
+    return {"mbd": MBD(**base), "eb-mbd": EBMBD(**base, barrier=FIGURE_2D_BARRIER)}
 
 
 def iterates(out: Path, args) -> dict:

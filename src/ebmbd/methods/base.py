@@ -10,23 +10,33 @@ four small, pure hooks over its own immutable state pytree:
 * ``update(state, k, samples, evaluation, problem) -> state``
 * ``iterate(state) -> decision``  (*shape), the method's current answer
 
-plus two optional ones, ``relaxation(state, k) -> (offset c_s, hardness μ_s)``
-and ``alive(state, k, evaluation) -> (N,) bool``. ``k = 0..num_steps-1`` counts
-reverse steps from the first.
+plus optional ones: ``relaxation(state, k) -> (offset c_s, hardness μ_s)``,
+``alive(state, k, evaluation) -> (N,) bool``, and ``step(state, k, samples,
+evaluation, problem) -> (state, alive)``, which the solver calls once per step
+(by default ``update`` and ``alive``; override it where both need the same
+quantity, so that it is computed once). ``k = 0..num_steps-1`` counts reverse
+steps from the first.
+
+A solver that does not run the sampling loop (the direct NLP) implements
+:class:`DirectSolver` instead; ``ebmbd.solve`` hands the call to it.
 """
 
 from __future__ import annotations
 
 import numbers
 from dataclasses import dataclass
-from typing import Any, ClassVar, Literal
+from typing import TYPE_CHECKING, Any, ClassVar, Literal, Protocol, runtime_checkable
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ebmbd.barriers import aggregate_margin
 from ebmbd.noise import Generator, check_generator
 from ebmbd.problems import Evaluation
+
+if TYPE_CHECKING:
+    from ebmbd.result import SolveResult
 
 
 def positive_int(name: str, value) -> None:
@@ -41,6 +51,42 @@ def positive_float(name: str, value) -> None:
         ok = False
     if not ok:
         raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+
+
+def masked_softmax(logits: jnp.ndarray, alive: jnp.ndarray) -> jnp.ndarray:
+    """Softmax over ``alive`` entries, exactly 0 elsewhere; uniform if none alive.
+
+    ``logits`` and ``alive`` have shape (N,). Stable for logits of any magnitude:
+    the maximum alive logit is subtracted first, so costs spanning 1e-6..1e9
+    neither overflow nor underflow the best.
+    """
+    alive = alive & ~jnp.isnan(logits)
+    any_alive = jnp.any(alive)
+    top = jnp.max(jnp.where(alive, logits, -jnp.inf))
+    ok = jnp.isfinite(top)
+    shift = jnp.where(ok, top, 0.0)
+    w = jnp.where(alive & ok, jnp.exp(jnp.where(alive & ok, logits - shift, -jnp.inf)), 0.0)
+    total = jnp.sum(w)
+    # Logits of +-inf (overflowed costs): equal weight over the best alive entries, never NaN.
+    tied = alive & (logits == top)
+    ties = jnp.where(tied, 1.0, 0.0).astype(w.dtype)
+    best = ties / jnp.maximum(jnp.sum(ties), 1.0)
+    uniform = jnp.full_like(w, 1.0 / w.shape[0])
+    fallback = jnp.where(any_alive, best, uniform)
+    return jnp.where(total > 0, w / jnp.where(total > 0, total, 1.0), fallback)
+
+
+@runtime_checkable
+class DirectSolver(Protocol):
+    """A solver with its own entry points, called by ``ebmbd.solve``/``solve_batch``.
+
+    ``solve`` returns a scalar :class:`~ebmbd.result.SolveResult`; ``solve_batch``
+    one with a leading seed axis.
+    """
+
+    def solve(self, problem: Any, seed: int = 0) -> SolveResult: ...
+
+    def solve_batch(self, problem: Any, seeds: list[int]) -> SolveResult: ...
 
 
 def feasible_mask(evaluation: Evaluation) -> jnp.ndarray:
@@ -85,22 +131,34 @@ class Method:
             raise ValueError(f"output_rule must be 'iterate' or 'lowest-cost', got {self.output_rule!r}")
         check_generator(self.noise)
 
-    def init(self, shape: tuple[int, ...], key) -> Any:
+    def init(self, shape: tuple[int, ...], key: jax.Array) -> Any:
+        """The initial state for decisions of ``shape``."""
         raise NotImplementedError
 
-    def sample(self, state: Any, k, key, shape: tuple[int, ...]) -> jnp.ndarray:
+    def sample(self, state: Any, k: jax.Array, key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
+        """N samples at reverse step ``k``, shape (N, *shape)."""
         raise NotImplementedError
 
-    def update(self, state: Any, k, samples, evaluation: Evaluation, problem) -> Any:
+    def update(
+        self, state: Any, k: jax.Array, samples: jax.Array, evaluation: Evaluation, problem: Any
+    ) -> Any:
+        """The next state from the samples (N, *shape) and their evaluation."""
         raise NotImplementedError
 
-    def iterate(self, state: Any) -> jnp.ndarray:
+    def iterate(self, state: Any) -> jax.Array:
+        """The method's current answer, shape ``decision_shape``."""
         raise NotImplementedError
 
-    def relaxation(self, state: Any, k) -> tuple[jnp.ndarray, jnp.ndarray]:
+    def relaxation(self, state: Any, k: jax.Array) -> tuple[jax.Array, jax.Array]:
         """(offset c_s, hardness μ_s) in force at step ``k``; none by default."""
         return jnp.zeros((), jnp.float32), jnp.zeros((), jnp.float32)
 
-    def alive(self, state: Any, k, evaluation: Evaluation) -> jnp.ndarray:
-        """Samples with non-zero weight in the update; feasible ones by default."""
+    def alive(self, state: Any, k: jax.Array, evaluation: Evaluation) -> jax.Array:
+        """Samples with non-zero weight in the update, (N,) bool; feasible ones by default."""
         return feasible_mask(evaluation)
+
+    def step(
+        self, state: Any, k: jax.Array, samples: jax.Array, evaluation: Evaluation, problem: Any
+    ) -> tuple[Any, jax.Array]:
+        """``(update(...), alive(...))`` of the state before the update, in one call."""
+        return self.update(state, k, samples, evaluation, problem), self.alive(state, k, evaluation)

@@ -15,13 +15,15 @@ several constraint functions; here the violation is the aggregated margin
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 from ebmbd.barriers import aggregate_margin
 from ebmbd.methods.base import Method, feasible_mask, positive_float
 from ebmbd.noise import standard_normal
+from ebmbd.problems import Evaluation
 
 
 class CEMState(NamedTuple):
@@ -60,15 +62,15 @@ class CEM(Method):
     def num_elites(self) -> int:
         return max(1, int(round(self.elite_fraction * self.num_samples)))
 
-    def init(self, shape, key):
+    def init(self, shape: tuple[int, ...], key: jax.Array) -> CEMState:
         dt = jnp.result_type(float)
         return CEMState(jnp.zeros(shape, dt), jnp.full(shape, self.init_std, dt))
 
-    def sample(self, state, k, key, shape):
+    def sample(self, state: CEMState, k: jax.Array, key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
         noise = standard_normal(key, (self.num_samples, *shape), self.noise).astype(state.mean.dtype)
         return state.mean + state.std * noise
 
-    def rank_key(self, evaluation) -> jnp.ndarray:
+    def rank_key(self, evaluation: Evaluation) -> jax.Array:
         """Sort key, (N,), lower is better: feasible by J, then infeasible by violation."""
         feasible = feasible_mask(evaluation)
         margin = aggregate_margin(evaluation.constraints)
@@ -77,14 +79,31 @@ class CEM(Method):
         # Two-level key through lexicographic sort: (infeasible?, cost or violation).
         return jnp.stack([jnp.where(feasible, 0.0, 1.0), jnp.where(feasible, cost, violation)])
 
-    def alive(self, state, k, evaluation):
-        order = jnp.lexsort(self.rank_key(evaluation)[::-1])
-        elite = jnp.zeros(evaluation.cost.shape[0], bool).at[order[: self.num_elites]].set(True)
-        return elite
+    def elite_indices(self, evaluation: Evaluation) -> jax.Array:
+        """Indices of the ``num_elites`` best samples in feasible-first order, (num_elites,)."""
+        return jnp.lexsort(self.rank_key(evaluation)[::-1])[: self.num_elites]
 
-    def update(self, state, k, samples, evaluation, problem):
-        order = jnp.lexsort(self.rank_key(evaluation)[::-1])
-        elites = samples[order[: self.num_elites]]
+    def alive(self, state: CEMState, k: jax.Array, evaluation: Evaluation) -> jax.Array:
+        return self._elite_mask(self.elite_indices(evaluation), evaluation.cost.shape[0])
+
+    def update(
+        self, state: CEMState, k: jax.Array, samples: jax.Array, evaluation: Evaluation, problem: Any
+    ) -> CEMState:
+        return self._refit(state, samples, self.elite_indices(evaluation))
+
+    def step(
+        self, state: CEMState, k: jax.Array, samples: jax.Array, evaluation: Evaluation, problem: Any
+    ) -> tuple[CEMState, jax.Array]:
+        """The refit and the elite mask from one sort."""
+        idx = self.elite_indices(evaluation)
+        return self._refit(state, samples, idx), self._elite_mask(idx, evaluation.cost.shape[0])
+
+    @staticmethod
+    def _elite_mask(idx: jax.Array, n: int) -> jax.Array:
+        return jnp.zeros(n, bool).at[idx].set(True)
+
+    def _refit(self, state: CEMState, samples: jax.Array, idx: jax.Array) -> CEMState:
+        elites = samples[idx]
         m = jnp.mean(elites, axis=0)
         s = jnp.std(elites, axis=0)
         a = self.smoothing
@@ -92,7 +111,7 @@ class CEM(Method):
         std = jnp.maximum(a * s + (1 - a) * state.std, self.min_std)
         return CEMState(mean.astype(state.mean.dtype), std.astype(state.std.dtype))
 
-    def iterate(self, state):
+    def iterate(self, state: CEMState) -> jax.Array:
         return state.mean
 
 

@@ -38,7 +38,7 @@ import jax.numpy as jnp
 
 from ebmbd.barriers import Barrier, EmergingBarrier, aggregate_margin, barrier_cost
 from ebmbd.diffusion import noise_schedule, step_alpha_bar
-from ebmbd.methods.base import Method, feasible_mask, positive_float
+from ebmbd.methods.base import Method, feasible_mask, masked_softmax, positive_float
 from ebmbd.noise import standard_normal
 from ebmbd.problems import Evaluation
 
@@ -46,28 +46,6 @@ from ebmbd.problems import Evaluation
 class MBDState(NamedTuple):
     x: jnp.ndarray
     barrier: Any = ()
-
-
-def masked_softmax(logits: jnp.ndarray, alive: jnp.ndarray) -> jnp.ndarray:
-    """Softmax over ``alive`` entries, exactly 0 elsewhere; uniform if none alive.
-
-    Stable for logits of any magnitude: the maximum alive logit is subtracted
-    first, so costs spanning 1e-6..1e9 neither overflow nor underflow the best.
-    """
-    alive = alive & ~jnp.isnan(logits)
-    any_alive = jnp.any(alive)
-    top = jnp.max(jnp.where(alive, logits, -jnp.inf))
-    ok = jnp.isfinite(top)
-    shift = jnp.where(ok, top, 0.0)
-    w = jnp.where(alive & ok, jnp.exp(jnp.where(alive & ok, logits - shift, -jnp.inf)), 0.0)
-    total = jnp.sum(w)
-    # Logits of +-inf (overflowed costs): equal weight over the best alive entries, never NaN.
-    tied = alive & (logits == top)
-    ties = jnp.where(tied, 1.0, 0.0).astype(w.dtype)
-    best = ties / jnp.maximum(jnp.sum(ties), 1.0)
-    uniform = jnp.full_like(w, 1.0 / w.shape[0])
-    fallback = jnp.where(any_alive, best, uniform)
-    return jnp.where(total > 0, w / jnp.where(total > 0, total, 1.0), fallback)
 
 
 @dataclass(frozen=True)

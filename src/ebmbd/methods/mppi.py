@@ -23,8 +23,7 @@ from typing import ClassVar, Literal, NamedTuple
 
 import jax.numpy as jnp
 
-from ebmbd.methods.base import Method, feasible_mask, positive_float
-from ebmbd.methods.mbd import masked_softmax
+from ebmbd.methods.base import Method, feasible_mask, masked_softmax, positive_float
 from ebmbd.noise import standard_normal
 from ebmbd.problems import Evaluation
 

@@ -184,35 +184,20 @@ def problem(
 def methods() -> dict:
     """The configured methods of Table II: ``{"mbd": MBD(...), "eb-mbd": EBMBD(...)}``.
 
-    Budget: 128 samples x 60 steps x horizon 100 (0.78 M simulated steps a solve, a
-    tenth of the paper's 700 x 120 x 100), so that 2 x 50 solves fit in about 5
-    minutes on a 2-core CPU. The README's Table II uses the paper's budget instead
-    (``ebmbd reproduce table2 --samples 700 --steps 120``, about 40 minutes), where
-    EB-MBD succeeds on 64 % of seeds 0-49 against 26 % at this budget.
-    Temperature λ = 2 (costs are in the hundreds and not normalised). Barrier:
-    c_max = 0.1 m, κ = 0.3 (front-loaded emergence, like the paper's 2D schedule),
-    μ = 5. Chosen by short sweeps (``benchmarks/uvms_sweep.py`` reruns each figure below) on seeds 0-5 (which
-    ``ebmbd reproduce table2`` also reports) and 50-69: with c_max >= 0.15 m the
-    iterate cuts through the wall beside the window and cannot get out; with μ = 50
-    or a late (κ = 1) emergence it stays outside. More samples did not help: 512
-    samples gave 62 % success on seeds 50-65 but 22 % on seeds 0-17 (128 samples: 40 %
-    on seeds 50-69, 56 % on seeds 0-17), so it is about 40 % either way, with a large
-    spread between seed sets. Both methods use ``output_rule="lowest-cost"``: a
-    feasible iterate stopped in the window's mouth is replaced by a cheaper feasible
-    sample of the last steps when there is one (45 % instead of 40 % success on seeds
-    50-69 for EB-MBD). Those sweeps drew the noise with ``jax.random.normal`` and ran
-    without the solver's XLA compiler options (rerun them with ``EBMBD_XLA_FLAGS=0`` and
-    ``--noise threefry``). Both methods now use ``noise="hash"`` (``ebmbd.noise``):
-    at 128 samples threefry takes about 3 ms of each 36 ms step (hash: 0.3 ms), the largest
-    part of the solver's overhead over the rollouts (``benchmarks/uvms_rollout.py``).
+    Budget (:data:`ebmbd.presets.UVMS_BUDGET`): 128 samples x 60 steps x horizon 100,
+    0.78 M simulated steps a solve, a tenth of the paper's 700 x 120 x 100.
+    Temperature λ = 2 (costs are in the hundreds and not normalised); both methods
+    use ``output_rule="lowest-cost"`` and ``noise="hash"``. Barrier
+    (:data:`ebmbd.presets.UVMS_BARRIER`): c_max = 0.1 m, κ = 0.3 (front-loaded
+    emergence, like the paper's 2D schedule), μ = 5. How these were chosen, and
+    how success depends on them, is in the documentation's Table II page.
     """
-    from ebmbd.barriers import EmergingBarrier
+    from ebmbd import presets
     from ebmbd.methods import EBMBD, MBD
 
-    common = dict(num_samples=128, num_steps=60, temperature=2.0, output_rule="lowest-cost", noise="hash")
     return {
-        "mbd": MBD(**common),
-        "eb-mbd": EBMBD(**common, barrier=EmergingBarrier(c_max=0.1, kappa=0.3, mu=5.0)),
+        "mbd": MBD(**presets.UVMS_BUDGET),
+        "eb-mbd": EBMBD(**presets.UVMS_BUDGET, barrier=presets.UVMS_BARRIER),
     }
 
 
