@@ -3,13 +3,13 @@
 # first: configures JAX's CPU devices before any backend starts
 import ebmbd._devices  # noqa: F401, I001
 
-from ebmbd import noise
+from ebmbd import noise, presets
 from ebmbd.barriers import AdaptiveBarrier, Barrier, EmergingBarrier
 from ebmbd.methods import CEM, DPCCMBD, EBMBD, MBD, MPPI, REGISTRY, Method, ProjectedMBD, get_method
 from ebmbd.methods.nlp import DirectNLP, solve_direct
 from ebmbd.problems import Evaluation, Problem, TrajectoryProblem
 from ebmbd.result import History, SolveResult
-from ebmbd.solver import solve, solve_batch
+from ebmbd.solver import clear_cache, solve, solve_batch
 
 __version__ = "0.1.0"
 
@@ -36,4 +36,6 @@ __all__ = [
     "solve",
     "solve_batch",
     "noise",
+    "presets",
+    "clear_cache",
 ]
