@@ -129,7 +129,7 @@ class EmergingBarrier(Barrier):
 
 
 # ---------------------------------------------------------------------------
-# Adaptive emerging barrier (issue 5): c_s and μ_s driven by measured liveliness.
+# Adaptive emerging barrier: c_s and μ_s driven by measured liveliness.
 # ---------------------------------------------------------------------------
 
 #: Offset used on the very first step, before anything has been measured: large
@@ -176,8 +176,8 @@ class AdaptiveBarrier(Barrier):
        first step. Then, and only then, c_max = β σ_g, β = ``spread_floor`` standard
        deviations σ_g of the first margins (off by default, β = 0): the scale on which
        the samples' margins differ, so that samples that graze the constraint stay
-       alive long enough to inform the weights. On UVMS it moved success by a few
-       points only, within the seed noise (``benchmarks/adaptive_uvms_variants.py``).
+       alive long enough to inform the weights (its measured effect is in the
+       documentation's adaptive-barrier page).
     2. **Offset.** c_req = max(0, -Q_{1-ρ}(g)) is the offset that keeps a fraction
        ρ = ``target_alive`` alive, c_floor the same for ρ_min = ``min_alive``. Then
 

@@ -17,8 +17,7 @@ autodiff (``jax.jacrev``), on the decision variable y that the rollout
 itself maps to actions (u = y / action_scale). They run on the host through
 ``jax.pure_callback``, inside the same jitted loop as every other method.
 
-The authors' baselines had three bugs that these avoid (see
-``shared/reference/numbers.md``): they projected the scaled variable onto
+The baselines in the authors' code had three bugs that these avoid: they projected the scaled variable onto
 the constraint set of the *unscaled* one; their "DPCC" relaxation
 g + 0.8·p >= 0 loosened over the process instead of tightening; and they
 passed no Jacobian, so SLSQP used finite differences.

@@ -1,16 +1,15 @@
 """Success rate of one UVMS configuration over a range of seeds (the sweeps behind ``uvms.methods()``).
 
-    python benchmarks/uvms_sweep.py --seeds 50:70                                  # Table II's EB-MBD
-    python benchmarks/uvms_sweep.py --seeds 50:70 --c-max 0.13                     # one barrier change
-    python benchmarks/uvms_sweep.py --seeds 50:70 --output-rule iterate            # the default rule
-    python benchmarks/uvms_sweep.py --seeds 0:18 --samples 512
+    python studies/uvms_sweep.py --seeds 50:70                                  # Table II's EB-MBD
+    python studies/uvms_sweep.py --seeds 50:70 --c-max 0.13                     # one barrier change
+    python studies/uvms_sweep.py --seeds 50:70 --output-rule iterate            # the default rule
+    python studies/uvms_sweep.py --seeds 0:18 --samples 512
 
 Starts from ``uvms.methods()["eb-mbd"]`` and replaces what the options name.
 Prints success %, wrist-inside %, mean cost, the margins and seconds per solve.
 Seeds 0-49 are the ones ``ebmbd reproduce table2`` reports; tune on others.
-The sweeps quoted in ``uvms.methods()`` ran before 2026-12-13's speed changes (hash
-noise, compiler options); rerun them as they were with
-``EBMBD_XLA_FLAGS=0 python benchmarks/uvms_sweep.py --noise threefry ...``.
+``--noise threefry`` draws the noise with JAX's generator, and ``EBMBD_XLA_FLAGS=0``
+compiles without the solver's XLA options (see docs/table2.md for the sweeps).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Issue 5: ``AdaptiveBarrier`` options on the UVMS task, against the fixed schedule of Table II.
+"""``AdaptiveBarrier`` options on the UVMS task, against the fixed schedule of Table II.
 
 On UVMS every first sample is clear of the box, so the quantile calibration gives
 c_max = 0: no emergence, a barrier hard from the start, and the iterate stays
@@ -9,7 +9,7 @@ budget of ``uvms.methods()`` (its temperature, output rule and noise too).
 
 Usage::
 
-    python benchmarks/adaptive_uvms_variants.py --seeds 50     # about 20 minutes on 2 cores
+    python studies/adaptive_uvms_variants.py --seeds 50     # about 20 minutes on 2 cores
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Probe the 2D task at radius 1.0 (touching circles), where no EB-MBD schedule finds a feasible path.
 
-    python benchmarks/r1_probe.py [--seeds 8] [--only default,big,sum,mu10,authors-figure]
-    python benchmarks/r1_probe.py --tradeoff [--seeds 8]
+    python studies/r1_probe.py [--seeds 8] [--only default,big,sum,mu10,authors-figure]
+    python studies/r1_probe.py --tradeoff [--seeds 8]
 
 For each configuration: feasible %, mean cost, the sorted output margins, and
 whether any sample of any step was feasible (``history.feasible_fraction``).
@@ -20,6 +20,7 @@ feasible %, mean cost and mean final distance to the target.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 import numpy as np
 
@@ -42,7 +43,7 @@ def configs() -> dict:
                 num_samples=350,
                 num_steps=100,
                 temperature=0.1,
-                barrier=ebmbd.EmergingBarrier(c_max=0.8, kappa=0.4, mu=10.0),
+                barrier=ebmbd.presets.FIGURE_2D_BARRIER,
             ),
         ),
     }
@@ -56,7 +57,7 @@ def tradeoff_configs() -> dict:
             **base, barrier=ebmbd.EmergingBarrier(c_max=0.5, kappa=0.31, mu=300.0)
         ),
         "fixed, mu 1 -> 1e4": ebmbd.EBMBD(
-            **base, barrier=ebmbd.EmergingBarrier(c_max=0.8, kappa=0.31, mu=1.0, mu_final=1e4)
+            **base, barrier=dataclasses.replace(ebmbd.presets.PAPER_2D_BARRIER, mu_final=1e4)
         ),
         "adaptive, mu0 = 300": ebmbd.EBMBD(**base, barrier=ebmbd.AdaptiveBarrier(mu=300.0)),
     }

@@ -1,4 +1,4 @@
-"""Acceptance checks of issue 5 for ``ebmbd.AdaptiveBarrier`` (default settings, no per-task tuning).
+"""Acceptance checks for ``ebmbd.AdaptiveBarrier`` (default settings, no per-task tuning).
 
 Prints, for EB-MBD(num_samples=350, num_steps=100, temperature=0.01, barrier=AdaptiveBarrier()):
 
@@ -8,11 +8,11 @@ Prints, for EB-MBD(num_samples=350, num_steps=100, temperature=0.01, barrier=Ada
    each), with the point and the unicycle dynamics: feasible %;
 3. with ``--uvms N``: the UVMS success rate of the adaptive and the fixed schedule over N seeds.
 
-Each line ends in PASS or FAIL against the issue's criterion. Usage:
+Each line ends in PASS or FAIL against its criterion (docs/adaptive.md). Usage:
 
-    python benchmarks/adaptive_2d.py            # 2D and random fields
-    python benchmarks/adaptive_2d.py --uvms 10  # also UVMS
-    python benchmarks/adaptive_2d.py --options '{"spread_floor": 1.0, "linear_close": true}'  # non-defaults
+    python studies/adaptive_2d.py            # 2D and random fields
+    python studies/adaptive_2d.py --uvms 10  # also UVMS
+    python studies/adaptive_2d.py --options '{"spread_floor": 1.0, "linear_close": true}'  # non-defaults
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ def main() -> int:
     args = p.parse_args()
     options = json.loads(args.options)
     adaptive = ebmbd.EBMBD(**COMMON, barrier=ebmbd.AdaptiveBarrier(**options))
-    fixed = ebmbd.EBMBD(**COMMON, barrier=ebmbd.EmergingBarrier(c_max=0.8, kappa=0.31, mu=1.0))
+    fixed = ebmbd.EBMBD(**COMMON, barrier=ebmbd.presets.PAPER_2D_BARRIER)
     seeds = range(args.seeds)
     for radius in (0.8, 1.0):
         prob = obstacles2d.problem(radius=radius)
