@@ -198,8 +198,10 @@ def alive_probability_linear(
 
     Args:
         iterate: x_s, shape ``(*batch, d)``.
-        w: (d,) constraint normal (any norm; Assumption 1 has ‖w‖ = 1). b: scalar offset.
-        offset, alpha_bar: c_s and ᾱ_{s-1}, broadcastable to ``batch``.
+        w: (d,) constraint normal (any norm; Assumption 1 has ‖w‖ = 1).
+        b: scalar offset.
+        offset: c_s, broadcastable to ``batch``.
+        alpha_bar: ᾱ_{s-1}, broadcastable to ``batch``.
     """
     w = np.asarray(w, dtype=np.float64)
     x = np.asarray(iterate, dtype=np.float64)
