@@ -197,3 +197,17 @@ def test_direct_nlp_takes_a_warm_start_callable():
     assert "IPOPT returned" in res.message
     with pytest.raises(ValueError, match="eb_mbd_warm_start"):
         ebmbd.DirectNLP(init="eb-mbd")
+
+
+def test_cli_solve_takes_a_listed_method_the_task_does_not_configure(capsys):
+    from ebmbd import cli
+    from ebmbd.envs import obstacles2d
+
+    assert "mppi" not in obstacles2d.methods()
+    code = cli.main(["solve", "obstacles2d", "--method", "mppi", "--samples", "8", "--steps", "2"])
+    assert code == 0
+    assert "cost" in capsys.readouterr().out
+    assert cli.main(["solve", "obstacles2d", "--method", "nope"]) == 2
+    assert "choose one of: mbd, eb-mbd" in capsys.readouterr().err
+    assert cli.main(["solve", "obstacles2d", "--method", "cem", "--temperature", "1"]) == 2
+    assert "--temperature does not apply to method 'cem'" in capsys.readouterr().err
