@@ -75,7 +75,7 @@ def _solve(args) -> int:
     methods = env.methods()
     if args.method not in methods and args.method not in presets.PRESETS:
         raise ValueError(
-            f"unknown method {args.method!r}; choose one of: {', '.join(presets.PRESETS)} (ebmbd list)"
+            f"unknown method {args.method!r} for {args.env}; choose one of: {', '.join(presets.PRESETS)}"
         )
     problem = env.problem()
     # the task's own configuration where it has one, else the preset at the task's budget
