@@ -49,3 +49,13 @@ def trajectory_figure(
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def draw_boxes(ax, boxes: np.ndarray) -> None:
+    """Rotated boxes (red), rows (cx, cy, half-width, half-height, angle in radians)."""
+    from matplotlib.patches import Polygon
+
+    for cx, cy, hx, hy, a in np.asarray(boxes).reshape(-1, 5):
+        corners = np.array([(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy)])
+        rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        ax.add_patch(Polygon(corners @ rot.T + (cx, cy), color="tab:red", alpha=0.55, lw=0, zorder=1))
