@@ -13,6 +13,7 @@ ENVIRONMENTS: dict[str, str] = {
     "obstacles2d": "ebmbd.envs.obstacles2d",
     "random_field": "ebmbd.envs.random_field",
     "uvms": "ebmbd.envs.uvms",
+    "families": "ebmbd.envs.families",
 }
 
 

@@ -57,8 +57,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ebmbd.problems import Problem, TrajectoryProblem
-
 STEP = 0.3
 CLEARANCE = 0.1
 ENDPOINT_CLEARANCE = 0.3
@@ -122,6 +120,9 @@ class Task:
 # geometry (JAX), per obstacle
 # ---------------------------------------------------------------------------
 
+#: Constraint value of a padding row (an obstacle slot a task does not use): constant, never binding.
+PAD_VALUE = 1.0e3
+
 
 def _safe_norm(v, axis=-1):
     sq = jnp.sum(v * v, axis=axis)
@@ -129,22 +130,32 @@ def _safe_norm(v, axis=-1):
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
 
 
-def obstacle_distances(circles: np.ndarray, boxes: np.ndarray) -> Callable:
-    """``p (2,) -> (M + B,)`` signed distances to each circle, then each rotated box."""
-    c = jnp.asarray(circles, jnp.float32).reshape(-1, 3)
-    b = jnp.asarray(boxes, jnp.float32).reshape(-1, 5)
-    cos, sin = jnp.cos(b[:, 4]), jnp.sin(b[:, 4])
+def obstacle_distances(p, circles, boxes, over_time: bool = False):
+    """Signed distances of points ``p`` (..., 2) to each circle, then each rotated box: (..., M + B).
 
-    def g(p):
-        dc = _safe_norm(p[None, :2] - c[:, :2]) - c[:, 2]
-        rx, ry = p[0] - b[:, 0], p[1] - b[:, 1]
-        qx = jnp.abs(cos * rx + sin * ry) - b[:, 2]  # box frame: rotate by -angle
-        qy = jnp.abs(-sin * rx + cos * ry) - b[:, 3]
-        outside = _safe_norm(jnp.stack([jnp.maximum(qx, 0.0), jnp.maximum(qy, 0.0)], -1))
-        db = outside + jnp.minimum(jnp.maximum(qx, qy), 0.0)
-        return jnp.concatenate([dc, db])
-
-    return g
+    With ``over_time=True`` ``p`` is (..., T, 2) and the result is the minimum over T,
+    (..., M + B); the circles' square roots are then taken after the minimum (√ is
+    monotone, so this is exact). Rows with a non-positive radius or half-width are
+    padding and read ``PAD_VALUE``.
+    """
+    px, py = p[..., None, 0], p[..., None, 1]
+    d2 = (px - circles[:, 0]) ** 2 + (py - circles[:, 1]) ** 2
+    if over_time:
+        d2 = jnp.min(d2, axis=-2)
+    dc = jnp.sqrt(d2) - circles[:, 2]
+    dc = jnp.where(circles[:, 2] > 0, dc, PAD_VALUE)
+    cos, sin = jnp.cos(boxes[:, 4]), jnp.sin(boxes[:, 4])
+    rx, ry = px - boxes[:, 0], py - boxes[:, 1]
+    qx = jnp.abs(cos * rx + sin * ry) - boxes[:, 2]  # box frame: rotate by -angle
+    qy = jnp.abs(-sin * rx + cos * ry) - boxes[:, 3]
+    ox, oy = jnp.maximum(qx, 0.0), jnp.maximum(qy, 0.0)
+    o2 = ox * ox + oy * oy
+    outside = jnp.where(o2 > 0, jnp.sqrt(jnp.where(o2 > 0, o2, 1.0)), 0.0)
+    db = outside + jnp.minimum(jnp.maximum(qx, qy), 0.0)
+    if over_time:
+        db = jnp.min(db, axis=-2)
+    db = jnp.where(boxes[:, 2] > 0, db, PAD_VALUE)
+    return jnp.concatenate([dc, db], axis=-1)
 
 
 def numpy_distances(points: np.ndarray, circles: np.ndarray, boxes: np.ndarray) -> np.ndarray:
@@ -192,96 +203,117 @@ def connected(circles, boxes, start, target, lo, hi, clearance: float = CLEARANC
 
 
 # ---------------------------------------------------------------------------
-# dynamics and costs (JAX)
+# dynamics and costs (JAX), batched over leading axes
 # ---------------------------------------------------------------------------
 
 DYNAMICS = ("point", "unicycle", "double-integrator", "bicycle")
 COSTS = ("authors", "dist-quad", "quadratic")
+STATE_DIM = {"point": 2, "unicycle": 3, "double-integrator": 4, "bicycle": 3}
+#: u = y / action_scale: the paper's 5 for its point mass, 1 for the tanh-bounded dynamics.
+ACTION_SCALES = {"point": 5.0, "unicycle": 1.0, "double-integrator": 1.0, "bicycle": 1.0}
 
 
-def _dynamics(name: str) -> tuple[Callable, int]:
-    """(f(x, u) -> x', state dimension n)."""
-    if name == "point":
+def step_fn(name: str) -> Callable:
+    """x' = f(x, u) on arrays x (..., n), u (..., 2)."""
+    if name not in DYNAMICS:
+        raise ValueError(f"dynamics must be one of {DYNAMICS}, got {name!r}")
 
-        def f(x, u):
-            n = _safe_norm(u)
+    def f(x, u):
+        if name == "point":
+            n = _safe_norm(u)[..., None]
             gain = jnp.where(n > 0, STEP * jax.nn.sigmoid(0.1 * n) / jnp.where(n > 0, n, 1.0), 0.0)
             return x + gain * u
-
-        return f, 2
-    if name == "unicycle":
-
-        def f(x, u):
-            v, w = STEP * jnp.tanh(u[0]), 0.5 * jnp.tanh(u[1])
-            return jnp.stack([x[0] + v * jnp.cos(x[2]), x[1] + v * jnp.sin(x[2]), x[2] + w])
-
-        return f, 3
-    if name == "double-integrator":
-
-        def f(x, u):
-            v = x[2:] + 0.06 * jnp.tanh(u)
-            n = _safe_norm(v)
+        if name == "unicycle":
+            v, w = STEP * jnp.tanh(u[..., 0]), 0.5 * jnp.tanh(u[..., 1])
+            th = x[..., 2]
+            return jnp.stack([x[..., 0] + v * jnp.cos(th), x[..., 1] + v * jnp.sin(th), th + w], -1)
+        if name == "double-integrator":
+            v = x[..., 2:] + 0.06 * jnp.tanh(u)
+            n = _safe_norm(v)[..., None]
             v = v * jnp.minimum(1.0, STEP / jnp.maximum(n, 1e-12))
-            return jnp.concatenate([x[:2] + v, v])
+            return jnp.concatenate([x[..., :2] + v, v], -1)
+        v, delta = STEP * jnp.tanh(u[..., 0]), 0.5 * jnp.tanh(u[..., 1])
+        th = x[..., 2] + v * jnp.tan(delta) / 0.5
+        return jnp.stack([x[..., 0] + v * jnp.cos(th), x[..., 1] + v * jnp.sin(th), th], -1)
 
-        return f, 4
-    if name == "bicycle":
-
-        def f(x, u):
-            v, delta = STEP * jnp.tanh(u[0]), 0.5 * jnp.tanh(u[1])
-            th = x[2] + v * jnp.tan(delta) / 0.5
-            return jnp.stack([x[0] + v * jnp.cos(th), x[1] + v * jnp.sin(th), th])
-
-        return f, 3
-    raise ValueError(f"dynamics must be one of {DYNAMICS}, got {name!r}")
+    return f
 
 
-def _trajectory_cost(name: str, target: np.ndarray, scale: float) -> Callable:
-    tgt = jnp.asarray(target, jnp.float32)
-
-    def cost(states, actions):
-        d = _safe_norm(states[1:, :2] - tgt)  # (H,)
-        if name == "authors":
-            j = jnp.sum(d[:-1]) + 0.1 * jnp.sum(_safe_norm(actions[:-1])) + 20.0 * d[-1]
-        elif name == "dist-quad":
-            j = jnp.sum(d) + 0.5 * jnp.sum(actions**2) + 20.0 * d[-1]
-        else:
-            j = 0.1 * jnp.sum(d**2) + 0.05 * jnp.sum(actions**2) + 10.0 * d[-1] ** 2
-        return scale * j
-
-    if name not in COSTS:
+def trajectory_cost(name: str, states, actions, target, scale=1.0):
+    """J of trajectories ``states`` (..., H+1, n), ``actions`` (..., H, 2) (see the module doc)."""
+    d = _safe_norm(states[..., 1:, :2] - target)  # (..., H)
+    if name == "authors":
+        j = jnp.sum(d[..., :-1], -1) + 0.1 * jnp.sum(_safe_norm(actions[..., :-1, :]), -1) + 20.0 * d[..., -1]
+    elif name == "dist-quad":
+        j = jnp.sum(d, -1) + 0.5 * jnp.sum(actions**2, (-1, -2)) + 20.0 * d[..., -1]
+    elif name == "quadratic":
+        j = 0.1 * jnp.sum(d**2, -1) + 0.05 * jnp.sum(actions**2, (-1, -2)) + 10.0 * d[..., -1] ** 2
+    else:
         raise ValueError(f"cost must be one of {COSTS}, got {name!r}")
-    return cost
+    return scale * j
 
 
-def trajectory_problem(
-    circles, boxes, start, target, horizon: int, dynamics: str, cost: str,
-    cost_scale: float = 1.0, constraint_scale: float = 1.0, name: str = "family",
-) -> TrajectoryProblem:  # fmt: skip
-    """A 2D obstacle task as an ``ebmbd.TrajectoryProblem`` (decision y = 5 u)."""
-    f, n = _dynamics(dynamics)
-    start, target = np.asarray(start, float), np.asarray(target, float)
-    x0 = np.zeros(n)
-    x0[:2] = start
-    if dynamics in ("unicycle", "bicycle"):
-        x0[2] = np.arctan2(*(target - start)[::-1])
-    dist = obstacle_distances(circles, boxes)
-    traj_cost = _trajectory_cost(cost, target, cost_scale)
-    scale = float(constraint_scale)
+@dataclass(frozen=True, eq=False)
+class ObstacleTask:
+    """A 2D obstacle task in the solver's problem protocol (``decision_shape``, ``evaluate``, ``outputs``).
 
-    return TrajectoryProblem(
-        dynamics=f,
-        stage_cost=lambda x, u: jnp.zeros(()),
-        terminal_cost=lambda x: jnp.zeros(()),
-        trajectory_cost=traj_cost,
-        constraint=lambda x: scale * dist(x[:2]),
-        x0=x0,
-        horizon=int(horizon),
-        action_dim=2,
-        action_scale=ACTION_SCALE,
-        name=name,
-        info={"circles": np.asarray(circles), "boxes": np.asarray(boxes), "start": start, "target": target},
-    )
+    The arrays may be NumPy arrays or JAX tracers, so one compiled solve serves every
+    task of a family (the suite vmaps over them). Decision y (H, 2), u = y / ``action_scale``.
+    Constraint: (M + B,) per-obstacle signed distances, minimum over the states x_0..x_H,
+    times ``constraint_scale``.
+    """
+
+    x0: object  # (n,)
+    target: object  # (2,)
+    circles: object  # (M, 3)
+    boxes: object  # (B, 5)
+    dynamics: str
+    cost: str
+    horizon: int
+    cost_scale: float = 1.0
+    constraint_scale: float = 1.0
+    name: str = "family"
+
+    @property
+    def action_scale(self) -> float:
+        return ACTION_SCALES[self.dynamics]
+
+    @property
+    def decision_shape(self) -> tuple[int, int]:
+        return (self.horizon, 2)
+
+    @property
+    def info(self) -> dict:
+        return {"circles": np.asarray(self.circles), "boxes": np.asarray(self.boxes),
+                "target": np.asarray(self.target), "start": np.asarray(self.x0)[:2]}  # fmt: skip
+
+    def rollout(self, actions):
+        """States (..., H+1, n) from physical actions (..., H, 2)."""
+        f = step_fn(self.dynamics)
+        x0 = jnp.broadcast_to(jnp.asarray(self.x0, actions.dtype), (*actions.shape[:-2], len(self.x0)))
+
+        def step(x, u):
+            nx = f(x, u)
+            return nx, nx
+
+        _, xs = jax.lax.scan(step, x0, jnp.moveaxis(actions, -2, 0))
+        return jnp.concatenate([x0[..., None, :], jnp.moveaxis(xs, 0, -2)], axis=-2)
+
+    def evaluate(self, decisions):
+        from ebmbd.problems import Evaluation
+
+        u = decisions / self.action_scale
+        states = self.rollout(u)
+        tgt = jnp.asarray(self.target, decisions.dtype)
+        cost = trajectory_cost(self.cost, states, u, tgt, self.cost_scale)
+        circles = jnp.asarray(self.circles, decisions.dtype)
+        boxes = jnp.asarray(self.boxes, decisions.dtype)
+        g = obstacle_distances(states[..., :2], circles, boxes, over_time=True)
+        return Evaluation(cost, self.constraint_scale * g)
+
+    def outputs(self, decision):
+        u = decision / self.action_scale
+        return {"actions": u, "states": self.rollout(u)}
 
 
 # ---------------------------------------------------------------------------
@@ -291,17 +323,23 @@ def trajectory_problem(
 
 @dataclass(frozen=True)
 class Spec2D:
-    """Parameters of a 2D obstacle family."""
+    """Parameters of a 2D obstacle family (counts are inclusive ranges)."""
 
     dynamics: str
     cost: str
-    circles: tuple[int, int] = (0, 0)  # count range, inclusive
+    horizon: int
+    distance: tuple[float, float]
+    circles: tuple[int, int] = (0, 0)
     boxes: tuple[int, int] = (0, 0)
     radius: tuple[float, float] = (0.3, 1.0)
     box_half: tuple[float, float] = (0.2, 0.9)
     rotated: bool = True
     narrow: bool = False  # a wall across the segment with one gap of 0.55-0.8
-    distance: tuple[float, float] = (5.0, 12.0)
+
+    @property
+    def slots(self) -> tuple[int, int]:
+        """(circle rows, box rows) of every task's arrays: the maxima, unused rows padded."""
+        return self.circles[1], self.boxes[1] + (2 if self.narrow else 0)
 
 
 def _draw_2d(spec: Spec2D, seed: int, max_draws: int = 200):
@@ -321,58 +359,50 @@ def _draw_2d(spec: Spec2D, seed: int, max_draws: int = 200):
             gap = rng.uniform(0.55, 0.8)
             offset = rng.uniform(-1.5, 1.5)  # gap position along the wall
             half_len = 6.0
-            for side in (-1, 1):
-                # each wall half runs from the gap edge outwards, length half_len
-                inner = offset + side * gap / 2
-                mid = inner + side * half_len / 2
+            for side in (-1, 1):  # each wall half runs from the gap edge outwards
+                mid = offset + side * (gap / 2 + half_len / 2)
                 c = centre + mid * normal
                 boxes.append((c[0], c[1], 0.15, half_len / 2, a))
         nc = rng.integers(spec.circles[0], spec.circles[1] + 1)
         nb = rng.integers(spec.boxes[0], spec.boxes[1] + 1)
         while len(circles) < nc:
             c = rng.uniform(lo, hi)
-            r = rng.uniform(*spec.radius)
-            circles.append((c[0], c[1], r))
+            circles.append((c[0], c[1], rng.uniform(*spec.radius)))
         while len(boxes) < nb + (2 if spec.narrow else 0):
             c = rng.uniform(lo, hi)
             hx, hy = rng.uniform(*spec.box_half, size=2)
-            ang = rng.uniform(0, np.pi) if spec.rotated else 0.0
-            boxes.append((c[0], c[1], hx, hy, ang))
+            boxes.append((c[0], c[1], hx, hy, rng.uniform(0, np.pi) if spec.rotated else 0.0))
         circles = np.array(circles, float).reshape(-1, 3)
         boxes = np.array(boxes, float).reshape(-1, 5)
-        ends = numpy_distances(np.stack([start, target]), circles, boxes).min(axis=-1)
-        if np.any(ends < ENDPOINT_CLEARANCE):
-            # drop the offending random obstacles (not the wall) and keep the rest
-            ends2 = np.stack([start, target])
-            if len(circles):
-                dc = numpy_distances(ends2, circles, np.zeros((0, 5)))
-                circles = circles[dc.min(axis=0) >= ENDPOINT_CLEARANCE]
-            if len(boxes):
-                db = numpy_distances(np.stack([start, target]), np.zeros((0, 3)), boxes).min(axis=0)
-                keep = db >= ENDPOINT_CLEARANCE
-                if spec.narrow:
-                    keep[:2] = True
-                boxes = boxes[keep]
-            ends = numpy_distances(np.stack([start, target]), circles, boxes).min(axis=-1)
-            if np.any(ends < ENDPOINT_CLEARANCE):
-                continue
+        ends = np.stack([start, target])
+        # random obstacles too close to start or target are dropped (the wall never is)
+        if len(circles):
+            dc = numpy_distances(ends, circles, np.zeros((0, 5))).min(axis=0)
+            circles = circles[dc >= ENDPOINT_CLEARANCE]
+        if len(boxes):
+            keep = numpy_distances(ends, np.zeros((0, 3)), boxes).min(axis=0) >= ENDPOINT_CLEARANCE
+            if spec.narrow:
+                if not keep[:2].all():
+                    continue
+                keep[:2] = True
+            boxes = boxes[keep]
         if connected(circles, boxes, start, target, lo, hi):
             return start, target, circles, boxes
     raise ValueError(f"no connected task in {max_draws} draws for seed {seed}")
 
 
-def horizon_for(start, target) -> int:
-    """H = clip(round(2 ‖target - start‖ / 0.3), 40, 120)."""
-    return int(np.clip(round(2 * np.linalg.norm(np.asarray(target) - np.asarray(start)) / STEP), 40, 120))
-
-
 SPECS_2D: dict[str, Spec2D] = {
-    "circles-sparse/point/authors": Spec2D("point", "authors", circles=(6, 12)),
-    "circles-cluttered/unicycle/dist-quad": Spec2D("unicycle", "dist-quad", circles=(30, 45)),
-    "boxes/double-integrator/quadratic": Spec2D("double-integrator", "quadratic", boxes=(10, 18)),
-    "mixed/bicycle/authors": Spec2D("bicycle", "authors", circles=(8, 14), boxes=(5, 9)),
-    "narrow/point/dist-quad": Spec2D("point", "dist-quad", circles=(3, 8), narrow=True),
-    "narrow/unicycle/authors": Spec2D("unicycle", "authors", boxes=(2, 5), narrow=True, rotated=False),
+    "circles-sparse/point/authors": Spec2D("point", "authors", 70, (5.0, 8.0), circles=(6, 12)),
+    "circles-short/unicycle/quadratic": Spec2D("unicycle", "quadratic", 40, (5.0, 6.0), circles=(8, 14)),
+    "circles-cluttered/unicycle/dist-quad": Spec2D("unicycle", "dist-quad", 60, (6.0, 9.0), circles=(30, 45)),
+    "boxes/double-integrator/quadratic": Spec2D(
+        "double-integrator", "quadratic", 80, (5.0, 8.0), boxes=(10, 18)
+    ),
+    "mixed/bicycle/authors": Spec2D("bicycle", "authors", 100, (8.0, 12.0), circles=(8, 14), boxes=(5, 9)),
+    "narrow/point/dist-quad": Spec2D("point", "dist-quad", 90, (5.0, 8.0), circles=(3, 8), narrow=True),
+    "narrow/unicycle/authors": Spec2D(
+        "unicycle", "authors", 120, (9.0, 12.0), boxes=(2, 5), narrow=True, rotated=False
+    ),
 }
 
 SCALE_VARIANTS: dict[str, tuple[float, float]] = {
@@ -382,19 +412,31 @@ SCALE_VARIANTS: dict[str, tuple[float, float]] = {
 }
 
 
+def _pad(rows: np.ndarray, count: int, width: int) -> np.ndarray:
+    out = np.zeros((count, width))
+    out[: len(rows)] = rows
+    return out
+
+
 def task_2d(family: str, seed: int, cost_scale: float = 1.0, constraint_scale: float = 1.0) -> Task:
     """The task of 2D ``family`` (a key of ``SPECS_2D``) for ``seed``."""
     spec = SPECS_2D[family]
     start, target, circles, boxes = _draw_2d(spec, seed)
-    horizon = horizon_for(start, target)
     label = family + _variant_suffix(cost_scale, constraint_scale)
-    prob = trajectory_problem(
-        circles, boxes, start, target, horizon, spec.dynamics, spec.cost, cost_scale, constraint_scale, label
-    )
+    x0 = np.zeros(STATE_DIM[spec.dynamics])
+    x0[:2] = start
+    if spec.dynamics in ("unicycle", "bicycle"):
+        x0[2] = np.arctan2(*(target - start)[::-1])  # heading towards the target
+    m, b = spec.slots
+    prob = ObstacleTask(
+        x0=x0, target=target, circles=_pad(circles, m, 3), boxes=_pad(boxes, b, 5),
+        dynamics=spec.dynamics, cost=spec.cost, horizon=spec.horizon,
+        cost_scale=float(cost_scale), constraint_scale=float(constraint_scale), name=label,
+    )  # fmt: skip
     return Task(
         family=label, seed=int(seed), split=seed_split(seed), problem=prob, kind="2d",
         start=start, target=target, threshold=ARRIVAL_THRESHOLD, circles=circles, boxes=boxes,
-        dynamics=spec.dynamics, cost=spec.cost, horizon=horizon,
+        dynamics=spec.dynamics, cost=spec.cost, horizon=spec.horizon,
         cost_scale=float(cost_scale), constraint_scale=float(constraint_scale),
     )  # fmt: skip
 
@@ -411,20 +453,55 @@ def _variant_suffix(cost_scale, constraint_scale) -> str:
 BLACKBOX_DIMS = (2, 8, 32)
 
 
-def task_blackbox(dim: int, seed: int, cost_scale: float = 1.0, constraint_scale: float = 1.0) -> Task:
-    """min ‖x - a‖² s.t. x outside K balls (one covers a) and ‖x‖ <= R; d = ``dim``.
+@dataclass(frozen=True, eq=False)
+class BallsTask:
+    """Black-box task in the solver's problem protocol: min ‖x - a‖² s.t. x outside K balls, ‖x‖ <= R.
 
-    a is at distance 2 from the origin in a random direction; ball 0 has centre a
-    (plus a small random shift) and radius 0.8-1.2, so the unconstrained minimiser
-    is infeasible; K - 1 = 2 d more balls of radius 0.2-0.6 are scattered within
-    ‖c‖ <= 3, each kept at least 0.2 away from the origin, which is feasible with
-    that clearance. R = 4.
+    Constraint entries (K + 1,): ‖x - c_j‖ - r_j for each ball, then R - ‖x‖, times
+    ``constraint_scale``. Arrays may be tracers (one compiled solve serves every task of a dim).
+    """
+
+    anchor: object  # (d,)
+    balls: object  # (K, d + 1): centre, radius
+    outer: float
+    dim: int
+    cost_scale: float = 1.0
+    constraint_scale: float = 1.0
+    name: str = "blackbox"
+
+    @property
+    def decision_shape(self) -> tuple[int]:
+        return (self.dim,)
+
+    def evaluate(self, decisions):
+        from ebmbd.problems import Evaluation
+
+        a = jnp.asarray(self.anchor, decisions.dtype)
+        balls = jnp.asarray(self.balls, decisions.dtype)
+        cost = self.cost_scale * jnp.sum((decisions - a) ** 2, -1)
+        d = _safe_norm(decisions[:, None, :] - balls[:, :-1]) - balls[:, -1]
+        outer = self.outer - _safe_norm(decisions)
+        return Evaluation(cost, self.constraint_scale * jnp.concatenate([d, outer[:, None]], -1))
+
+    def outputs(self, decision):
+        return {"x": decision}
+
+
+def task_blackbox(dim: int, seed: int, cost_scale: float = 1.0, constraint_scale: float = 1.0) -> Task:
+    """min ‖x - a‖² s.t. x outside K balls (one covers a) and ‖x‖ <= R = 4; x ∈ R^``dim``.
+
+    a is at distance 2 from the origin in a random direction; ball 0 is centred near a
+    with radius 0.8-1.2 (kept 0.2 short of the origin), so the unconstrained minimiser
+    is infeasible; 2 d more balls of radius 0.2-0.6 are scattered within ‖c‖ <= 3,
+    each kept at least 0.2 away from the origin, so the origin is feasible with that
+    clearance: every task has a strictly feasible point.
     """
     rng = np.random.default_rng(int(seed) + 7919 * int(dim))
     u = rng.normal(size=dim)
     anchor = 2.0 * u / np.linalg.norm(u)
-    balls = [np.concatenate([anchor + 0.2 * rng.normal(size=dim) / np.sqrt(dim), [rng.uniform(0.8, 1.2)]])]
-    balls[0][-1] = min(balls[0][-1], np.linalg.norm(balls[0][:-1]) - 0.2)
+    first = np.concatenate([anchor + 0.2 * rng.normal(size=dim) / np.sqrt(dim), [rng.uniform(0.8, 1.2)]])
+    first[-1] = min(first[-1], np.linalg.norm(first[:-1]) - 0.2)
+    balls = [first]
     while len(balls) < 2 * dim + 1:
         c = rng.normal(size=dim)
         c *= rng.uniform(0.5, 3.0) / np.linalg.norm(c)
@@ -432,25 +509,12 @@ def task_blackbox(dim: int, seed: int, cost_scale: float = 1.0, constraint_scale
         if np.linalg.norm(c) - r >= 0.2:
             balls.append(np.concatenate([c, [r]]))
     balls = np.array(balls)
-    outer = 4.0
-    cj = jnp.asarray(balls[:, :-1], jnp.float32)
-    rj = jnp.asarray(balls[:, -1], jnp.float32)
-    aj = jnp.asarray(anchor, jnp.float32)
-    cs, gs = float(cost_scale), float(constraint_scale)
-
-    def cost(x):
-        return cs * jnp.sum((x - aj) ** 2)
-
-    def constraint(x):
-        d = _safe_norm(x[None, :] - cj) - rj
-        return gs * jnp.concatenate([d, (outer - _safe_norm(x))[None]])
-
     family = f"blackbox-balls/d{dim}" + _variant_suffix(cost_scale, constraint_scale)
-    prob = Problem(cost=cost, constraint=constraint, dim=int(dim), name=family)
+    prob = BallsTask(anchor, balls, 4.0, int(dim), float(cost_scale), float(constraint_scale), family)
     return Task(
         family=family, seed=int(seed), split=seed_split(seed), problem=prob, kind="blackbox",
-        cost_scale=cs, constraint_scale=gs,
-        blackbox={"balls": balls, "outer": outer, "anchor": anchor},
+        cost_scale=float(cost_scale), constraint_scale=float(constraint_scale),
+        blackbox={"balls": balls, "outer": 4.0, "anchor": anchor},
     )  # fmt: skip
 
 

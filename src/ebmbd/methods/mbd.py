@@ -34,6 +34,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal, NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 from ebmbd.barriers import Barrier, EmergingBarrier, aggregate_margin, barrier_cost
@@ -86,10 +87,12 @@ class MBD(Method):
     sampling_variance: Literal["posterior", "algorithm"] = "posterior"
 
     name: ClassVar[str] = "mbd"
+    auto_temperature: ClassVar[bool] = False
 
     def __post_init__(self):
         super().__post_init__()
-        positive_float("temperature", self.temperature)
+        if not (self.auto_temperature and self.temperature == "auto"):
+            positive_float("temperature", self.temperature)
         if not 0 < self.beta_start <= self.beta_end < 1:
             raise ValueError(
                 "need 0 < beta_start <= beta_end < 1, got "
@@ -122,8 +125,22 @@ class MBD(Method):
 
     def sample(self, state, k, key, shape):
         ab = step_alpha_bar(self.schedule, k)
-        noise = standard_normal(key, (self.num_samples, *shape), self.noise)
+        noise = self.draw_noise(key, (self.num_samples, *shape))
         return state.x / jnp.sqrt(ab) + self.sampling_std(k) * noise
+
+    def draw_noise(self, key, shape) -> jnp.ndarray:
+        """The standard-normal perturbations ε of the samples, ``shape`` (N, *decision_shape)."""
+        return standard_normal(key, shape, self.noise)
+
+    def weights(self, state, k, evaluation: Evaluation, j_hat: jnp.ndarray) -> jnp.ndarray:
+        """Sample weights ∝ exp(-Ĵ/λ) over alive samples, (N,); see the module doc."""
+        alive = jnp.isfinite(j_hat)
+        logits = -jnp.where(alive, j_hat, 0.0) / self.temperature
+        # Huge Ĵ/λ overflows to -inf; then shift by the best Ĵ first (same weights, no overflow).
+        best = jnp.min(jnp.where(alive, j_hat, jnp.inf))
+        shifted = -jnp.where(alive, j_hat - jnp.where(jnp.isfinite(best), best, 0.0), 0.0) / self.temperature
+        logits = jnp.where(jnp.all(jnp.isfinite(logits)), logits, shifted)
+        return masked_softmax(logits, alive)
 
     def relaxation(self, state, k):
         barrier = self.barrier_schedule
@@ -147,14 +164,10 @@ class MBD(Method):
     def update(self, state, k, samples, evaluation, problem):
         j_hat = self.augmented_cost(state, k, evaluation)
         alive = jnp.isfinite(j_hat)
-        logits = -jnp.where(alive, j_hat, 0.0) / self.temperature
-        # Huge Ĵ/λ overflows to -inf; then shift by the best Ĵ first (same weights, no overflow).
-        best = jnp.min(jnp.where(alive, j_hat, jnp.inf))
-        shifted = -jnp.where(alive, j_hat - jnp.where(jnp.isfinite(best), best, 0.0), 0.0) / self.temperature
-        logits = jnp.where(jnp.all(jnp.isfinite(logits)), logits, shifted)
-        weights = masked_softmax(logits, alive)
+        weights = self.weights(state, k, evaluation, j_hat)
         mean = jnp.tensordot(weights, samples, axes=1)
         mean = self.post_mean(state, k, mean, problem)
+        mean = self.safeguard_mean(state, k, mean, samples, weights, alive, problem)
         barrier = self.barrier_schedule
         bstate = state.barrier
         if barrier is not None:
@@ -166,8 +179,68 @@ class MBD(Method):
         """Hook on the weighted mean x̄_s before the DDPM update; identity here."""
         return mean
 
+    def safeguard_mean(self, state, k, mean, samples, weights, alive, problem):
+        """Hook on x̄_s after ``post_mean``; identity here (see ``EBMBD.safeguard``)."""
+        return mean
+
     def iterate(self, state):
         return state.x
+
+
+def ess_weights(score: jnp.ndarray, extra: jnp.ndarray, valid: jnp.ndarray, fraction) -> jnp.ndarray:
+    """Weights ∝ exp(-score/λ + extra) over ``valid`` entries with λ set by bisection.
+
+    λ is chosen so that the effective sample size (Σw)²/Σw² is ``fraction`` of the
+    number of valid entries (at least 1): 40 bisection steps on log λ over
+    [σ e^-12, σ e^8], σ the spread (std) of ``score`` over the valid entries. Scaling
+    ``score`` by any factor scales λ by the same factor, so the weights do not change.
+    ``score``, ``extra``, ``valid``: (N,). Returns (N,) weights summing to 1 (uniform
+    over all N if nothing is valid).
+    """
+    n = jnp.sum(valid)
+    target = jnp.maximum(1.0, fraction * n)
+    s = jnp.where(valid, score, 0.0)
+    s = s - jnp.min(jnp.where(valid, s, jnp.inf))
+    s = jnp.where(valid & jnp.isfinite(s), s, 0.0)
+    e = jnp.where(valid, extra, 0.0)
+    mean = jnp.sum(s) / jnp.maximum(n, 1)
+    spread = jnp.sqrt(jnp.sum(jnp.where(valid, (s - mean) ** 2, 0.0)) / jnp.maximum(n, 1))
+    spread = jnp.where(spread > 0, spread, 1.0)
+
+    def logits(log_lam):
+        return jnp.where(valid, -s / jnp.exp(log_lam) + e, -jnp.inf)
+
+    def ess(log_lam):
+        lg = logits(log_lam)
+        w = jnp.exp(lg - jnp.max(lg))
+        w = jnp.where(valid, w, 0.0)
+        return jnp.sum(w) ** 2 / jnp.maximum(jnp.sum(w * w), 1e-30)
+
+    def body(_, bounds):
+        lo, hi = bounds
+        mid = 0.5 * (lo + hi)
+        small = ess(mid) < target
+        return jnp.where(small, mid, lo), jnp.where(small, hi, mid)
+
+    lo0 = jnp.log(spread) - 12.0
+    _, hi = jax.lax.fori_loop(0, 40, body, (lo0, lo0 + 20.0))
+    return masked_softmax(logits(hi), valid)
+
+
+def correlated(z: jnp.ndarray, length: float) -> jnp.ndarray:
+    """Smooth standard-normal draws z (N, H, ...) along axis 1 with a Gaussian kernel.
+
+    ε_t = Σ_j K_tj z_j, K_tj ∝ exp(-(t - j)² / (2 ℓ²)) with each row of unit norm, so
+    every ε_t is still N(0, 1) but neighbouring steps are correlated (ℓ = ``length``
+    steps). Decisions with a single axis (black-box ``Problem``) are left as they are.
+    """
+    if length <= 0 or z.ndim < 3:
+        return z
+    h = z.shape[1]
+    t = jnp.arange(h, dtype=z.dtype)
+    k = jnp.exp(-((t[:, None] - t[None, :]) ** 2) / (2.0 * length**2))
+    k = k / jnp.sqrt(jnp.sum(k * k, axis=1, keepdims=True))
+    return jnp.einsum("tj,nj...->nt...", k, z)
 
 
 @dataclass(frozen=True)
@@ -180,11 +253,23 @@ class EBMBD(MBD):
     """
 
     barrier: Barrier = EmergingBarrier()
+    target_ess: float = 0.05
+    restore: bool = False
+    safeguard: bool = False
+    noise_correlation: float = 0.0
 
     name: ClassVar[str] = "eb-mbd"
+    auto_temperature: ClassVar[bool] = True
 
     def __post_init__(self):
         super().__post_init__()
+        if not 0 < self.target_ess <= 1:
+            raise ValueError(f"target_ess must be in (0, 1], got {self.target_ess}; a fraction")
+        for nm in ("restore", "safeguard"):
+            if not isinstance(getattr(self, nm), bool):
+                raise TypeError(f"{nm} must be True or False, got {getattr(self, nm)!r}")
+        if not (isinstance(self.noise_correlation, int | float) and self.noise_correlation >= 0):
+            raise ValueError(f"noise_correlation must be a number >= 0, got {self.noise_correlation!r}")
         if not isinstance(self.barrier, Barrier):
             raise TypeError(
                 f"barrier must be an ebmbd Barrier such as ebmbd.EmergingBarrier(...), "
@@ -195,5 +280,33 @@ class EBMBD(MBD):
     def barrier_schedule(self) -> Barrier:
         return self.barrier
 
+    def draw_noise(self, key, shape):
+        return correlated(super().draw_noise(key, shape), float(self.noise_correlation))
 
-__all__ = ["MBD", "EBMBD", "MBDState", "masked_softmax", "aggregate_margin"]
+    def weights(self, state, k, evaluation, j_hat):
+        alive = jnp.isfinite(j_hat)
+        if self.temperature == "auto":
+            # exp(-J/λ - b): the paper's density with μ dimensionless and λ set from the samples
+            b = j_hat - evaluation.cost
+            w = ess_weights(evaluation.cost, -b, alive, self.target_ess)
+        else:
+            w = super().weights(state, k, evaluation, j_hat)
+        if not self.restore:
+            return w
+        g = aggregate_margin(evaluation.constraints)
+        finite = jnp.isfinite(g) & jnp.isfinite(evaluation.cost)
+        towards_feasible = ess_weights(-g, jnp.zeros_like(g), finite, self.target_ess)
+        return jnp.where(jnp.any(alive), w, towards_feasible)
+
+    def safeguard_mean(self, state, k, mean, samples, weights, alive, problem):
+        if not self.safeguard:
+            return mean
+        offset, _ = self.relaxation(state, k)
+        ev = problem.evaluate(mean[None].astype(samples.dtype))
+        g = aggregate_margin(ev.constraints)[0]
+        ok = (g + offset > 0) & jnp.isfinite(ev.cost[0])
+        best = samples[jnp.argmax(jnp.where(alive, weights, -1.0))]
+        return jnp.where(ok | ~jnp.any(alive), mean, best.astype(mean.dtype))
+
+
+__all__ = ["MBD", "EBMBD", "MBDState", "masked_softmax", "aggregate_margin", "ess_weights", "correlated"]

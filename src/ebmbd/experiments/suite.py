@@ -1,0 +1,349 @@
+"""``ebmbd reproduce suite``: every method on the generalisation suite's task families.
+
+Runs MBD, EB-MBD with the paper's schedule, the default EB-MBD, MPPI and CEM on the
+tasks of :mod:`ebmbd.envs.families` (tune or test seeds), one solve per task (solver
+seed = task seed). One compiled solve serves all the tasks of a family: the tasks'
+arrays are stacked and the solver's loop (``ebmbd.solver.run``, the loop ``ebmbd.solve``
+runs) is vmapped over them, so the cost of compiling does not grow with the seeds.
+
+Per family and method it reports feasible % and arrived % (feasible and
+‖p_H - p_r‖ <= the family's threshold) with 95 % Wilson intervals, the cost
+relative to the best feasible plan any method found on that task (median over
+tasks where the method is feasible), and the runtime per task. Feasibility is
+recomputed in NumPy (float64) from the returned actions by
+:mod:`ebmbd.envs.families_check`, independently of the JAX evaluator; the record
+keeps both, and the table counts a plan as feasible only where both agree.
+
+One JSON record per (family, method, task seed) under ``OUT/records/``; ``--resume``
+skips recorded ones. Writes ``suite.json``, ``suite.md`` and ``suite.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ebmbd.envs import families as F
+from ebmbd.experiments import common
+
+METHODS = ("mbd", "eb-mbd-paper", "eb-mbd", "mppi", "cem")
+LABELS = {
+    "mbd": "MBD",
+    "eb-mbd-paper": "EB-MBD (paper schedule)",
+    "eb-mbd": "EB-MBD (default)",
+    "mppi": "MPPI",
+    "cem": "CEM",
+}
+
+
+def methods(num_samples: int, num_steps: int) -> dict:
+    """The suite's methods at ``num_samples`` x ``num_steps``; ``"eb-mbd"`` is ``EBMBD`` with its defaults."""
+    from ebmbd.barriers import EmergingBarrier
+    from ebmbd.methods import CEM, EBMBD, MBD, MPPI
+
+    size = dict(num_samples=num_samples, num_steps=num_steps)
+    return {
+        "mbd": MBD(**size, temperature=0.01),
+        "eb-mbd-paper": EBMBD(
+            **size, temperature=0.01, barrier=EmergingBarrier(c_max=0.8, kappa=0.31, mu=1.0)
+        ),
+        "eb-mbd": EBMBD(**size),
+        "mppi": MPPI(**size),
+        "cem": CEM(**size),
+    }
+
+
+# ---------------------------------------------------------------------------
+# batched solves over tasks
+# ---------------------------------------------------------------------------
+
+
+def _params(task: F.Task) -> dict:
+    """The arrays that differ between tasks of one family (scale variants included)."""
+    p = task.problem
+    scales = {"cost_scale": p.cost_scale, "constraint_scale": p.constraint_scale}
+    if task.kind == "2d":
+        return {"x0": p.x0, "target": p.target, "circles": p.circles, "boxes": p.boxes, **scales}
+    return {"anchor": p.anchor, "balls": p.balls, **scales}
+
+
+def _rebuild(template, params):
+    import dataclasses
+
+    return dataclasses.replace(template, **params)
+
+
+_COMPILED: dict = {}
+
+
+def solve_tasks(tasks: list[F.Task], method, batch: int) -> list[dict]:
+    """Solve each task once (solver seed = task seed), ``batch`` tasks per vmapped call.
+
+    Every task must come from one family (same shapes). Returns one dict per task with
+    ``decision``, ``cost``, ``margin``, ``feasible``, ``status``, ``states``/``actions``
+    (2D) or ``x`` (black-box) and ``runtime_s`` (the batch's wall time over its tasks).
+    """
+    from ebmbd.solver import _keys, run
+
+    template = tasks[0].problem
+    key = (tasks[0].family.partition(" / ")[0], method, batch)
+    fn = _COMPILED.get(key)
+    if fn is None:
+
+        def one(params, k):
+            out = run(_rebuild(template, params), method, k)
+            out.pop("history")
+            return out
+
+        fn = jax.jit(jax.vmap(one))
+        _COMPILED[key] = fn
+    results = []
+    for part in common.chunks(tasks, batch):
+        padded = part + [part[-1]] * (batch - len(part))
+        params = jax.tree.map(lambda *a: jnp.asarray(np.stack(a), jnp.float32), *[_params(t) for t in padded])
+        keys = _keys([t.seed for t in padded])
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(fn(params, keys))
+        dt = (time.perf_counter() - t0) / len(part)
+        out = jax.tree.map(np.asarray, out)
+        for i in range(len(part)):
+            r = {k: v[i] for k, v in out.items() if k != "outputs"}
+            r.update({k: v[i] for k, v in out["outputs"].items()})
+            r["runtime_s"] = dt
+            results.append(r)
+    return results
+
+
+# ---------------------------------------------------------------------------
+# the command
+# ---------------------------------------------------------------------------
+
+QUICK = {"seeds": 3, "blackbox": ("blackbox-balls/d8",)}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--split", choices=("tune", "test"), default="test", help="seed half (default test)")
+    p.add_argument("--seeds", type=int, default=10, help="tasks per family (default 10)")
+    p.add_argument("--samples", type=int, default=350, help="samples per step (default 350)")
+    p.add_argument("--steps", type=int, default=100, help="steps (default 100)")
+    p.add_argument(
+        "--methods", default=",".join(METHODS), help="comma-separated subset of " + ",".join(METHODS)
+    )
+    p.add_argument("--families", default=None, help="comma-separated base families (default: all)")
+    p.add_argument("--no-variants", action="store_true", help="skip the cost and constraint scale variants")
+    p.add_argument("--quick", action="store_true", help="3 tasks per family, one black-box family (< 10 min)")
+    p.add_argument("--out", required=True, help="output directory (created if missing)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    g.add_argument("--force", action="store_true", help="discard previous records in --out")
+
+
+def _group(family: str, method: str) -> str:
+    safe = "".join(c if c.isalnum() or c in "-." else "_" for c in family)
+    return f"{safe}__{method}"
+
+
+def base_families(args) -> list[str]:
+    names = F.family_names(scale_variants=False)
+    if args.families:
+        chosen = [f.strip() for f in args.families.split(",") if f.strip()]
+        unknown = [f for f in chosen if f not in names]
+        if unknown:
+            raise ValueError(f"unknown famil(ies) {unknown}; choose from {', '.join(names)}")
+        return chosen
+    if args.quick:
+        return [f for f in names if not f.startswith("blackbox")] + list(QUICK["blackbox"])
+    return names
+
+
+def _record(task: F.Task, method: str, r: dict) -> dict:
+    from ebmbd.envs import families_check
+
+    ok_np, margin_np = families_check.feasible(task, r)
+    rec = {
+        "family": task.family,
+        "method": method,
+        "seed": task.seed,
+        "split": task.split,
+        "cost": float(r["cost"]),
+        "margin": float(r["margin"]),
+        "feasible_jax": bool(r["feasible"]),
+        "feasible_numpy": ok_np,
+        "margin_numpy": margin_np,
+        "status": int(r["status"]),
+        "runtime_s": float(r["runtime_s"]),
+    }
+    if task.kind == "2d":
+        rec["final_distance"] = families_check.final_distance(task, r["actions"])
+        rec["threshold"] = task.threshold
+        rec["states"] = np.asarray(r["states"])[:, :2]
+    return rec
+
+
+def _settings(args, seeds) -> dict:
+    return {"split": args.split, "seeds": seeds, "samples": args.samples, "steps": args.steps}
+
+
+def main(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    names = [m.strip() for m in args.methods.split(",") if m.strip()]
+    unknown = [m for m in names if m not in METHODS]
+    if unknown:
+        raise ValueError(f"unknown method(s) {unknown}; choose from {', '.join(METHODS)}")
+    for nm in ("seeds", "samples", "steps"):
+        if getattr(args, nm) <= 0:
+            raise ValueError(f"--{nm} must be positive, got {getattr(args, nm)}")
+    count = QUICK["seeds"] if args.quick else args.seeds
+    seeds = F.split_seeds(args.split, count)
+    bases = base_families(args)
+    out = common.prepare_out_dir(args.out, force=args.force, resume=args.resume)
+    settings = _settings(args, seeds)
+    spath = out / "settings.json"
+    if args.resume and spath.exists():
+        import json
+
+        old = json.loads(spath.read_text())
+        if old != common._jsonable(settings):
+            raise common.RunDirError(f"--resume with other settings than {spath} ({old}); use a new --out")
+    common.write_json_atomic(spath, settings)
+    meths = methods(args.samples, args.steps)
+    variants = [""] if args.no_variants else ["", *(f" / {v}" for v in F.SCALE_VARIANTS)]
+    plan = [(b, [b + v for v in variants]) for b in bases]
+    total = sum(len(fams) * len(seeds) * len(names) for _, fams in plan)
+    with tqdm(total=total, desc="suite", unit="task") as bar:
+        for base, fams in plan:
+            tasks = {f: [F.make_task(f, s) for s in seeds] for f in fams}
+            for m in names:
+                todo = [
+                    t
+                    for f in fams
+                    for t in tasks[f]
+                    if t.seed in common.pending_seeds(out, _group(f, m), [t.seed])
+                ]
+                bar.update(len(fams) * len(seeds) - len(todo))
+                if not todo:
+                    continue
+                bar.set_postfix_str(f"{base} {m}")
+                batch = len(fams) * len(seeds)
+                for t, r in zip(todo, solve_tasks(todo, meths[m], batch), strict=True):
+                    common.write_json_atomic(
+                        common.record_path(out, _group(t.family, m), t.seed), _record(t, m, r)
+                    )
+                bar.update(len(todo))
+    fams = [f for _, fs in plan for f in fs]
+    rows = summarise(out, fams, names, seeds)
+    md = markdown(rows, fams, names)
+    common.write_json_atomic(out / "suite.json", {"settings": settings, "rows": rows})
+    common.write_text_atomic(out / "suite.md", md)
+    figure(out, rows, [b for b in bases], names)
+    print(md)
+    print(f"wrote {out / 'suite.json'}, {out / 'suite.md'} and {out / 'suite.png'}")
+    return 0
+
+
+def summarise(out: Path, fams: list[str], names: list[str], seeds: list[int]) -> dict:
+    """rows[family][method] with feasible/arrived % and Wilson intervals, relative cost and runtime."""
+    recs = {(f, m): [common.load_record(out, _group(f, m), s) for s in seeds] for f in fams for m in names}
+    rows: dict = {}
+    for f in fams:
+        best = {}
+        for s_i, s in enumerate(seeds):
+            costs = [
+                common.to_float(recs[f, m][s_i]["cost"])
+                for m in names
+                if recs[f, m][s_i] is not None and _feasible(recs[f, m][s_i])
+            ]
+            best[s] = min(costs) if costs else math.nan
+        rows[f] = {}
+        for m in names:
+            rs = [r for r in recs[f, m] if r is not None]
+            if not rs:
+                continue
+            n = len(rs)
+            feas = [_feasible(r) for r in rs]
+            arrived = [
+                ok and r.get("final_distance") is not None and r["final_distance"] <= r["threshold"]
+                for ok, r in zip(feas, rs, strict=True)
+            ]
+            rel = [common.to_float(r["cost"]) / best[r["seed"]] for ok, r in zip(feas, rs, strict=True) if ok]
+            row = {
+                "tasks": n,
+                "feasible_pct": 100.0 * sum(feas) / n,
+                "feasible_ci95": [100 * v for v in common.wilson_interval(sum(feas), n)],
+                "dishonest": sum(r["feasible_jax"] and not r["feasible_numpy"] for r in rs),
+                "runtime_s": float(np.mean([r["runtime_s"] for r in rs])),
+                "relative_cost_median": float(np.median(rel)) if rel else math.nan,
+            }
+            if "final_distance" in rs[0]:
+                row["arrived_pct"] = 100.0 * sum(arrived) / n
+                row["arrived_ci95"] = [100 * v for v in common.wilson_interval(sum(arrived), n)]
+                row["final_distance_median"] = float(np.median([r["final_distance"] for r in rs]))
+            rows[f][m] = row
+    return rows
+
+
+def _feasible(rec: dict) -> bool:
+    """Feasible by the solver's own evaluation and by the independent NumPy recomputation."""
+    return bool(rec["feasible_jax"] and rec["feasible_numpy"])
+
+
+def _pct(v, ci) -> str:
+    return f"{v:.0f} [{ci[0]:.0f}, {ci[1]:.0f}]"
+
+
+def markdown(rows: dict, fams: list[str], names: list[str]) -> str:
+    header = ["Family", "Method", "n", "Feasible % [95 % CI]", "Arrived % [95 % CI]", "Cost / best (median)",
+              "s / task"]  # fmt: skip
+    body = []
+    for f in fams:
+        for m in names:
+            r = rows.get(f, {}).get(m)
+            if r is None:
+                continue
+            arrived = _pct(r["arrived_pct"], r["arrived_ci95"]) if "arrived_pct" in r else "-"
+            body.append([f, LABELS[m], r["tasks"], _pct(r["feasible_pct"], r["feasible_ci95"]), arrived,
+                         f"{r['relative_cost_median']:.2f}", f"{r['runtime_s']:.2f}"])  # fmt: skip
+    dishonest = sum(r.get("dishonest", 0) for fr in rows.values() for r in fr.values())
+    note = (f"\nPlans reported feasible by the solver but infeasible by the NumPy recomputation: {dishonest} "
+            "(counted infeasible above).\n")  # fmt: skip
+    return common.markdown_table(header, body) + note
+
+
+def figure(out: Path, rows: dict, fams: list[str], names: list[str]) -> None:
+    """Feasible % and arrived % (95 % Wilson intervals) per base family and method."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fams = [f for f in fams if f in rows]
+    fig, axes = plt.subplots(2, 1, figsize=(max(8, 1.6 * len(fams)), 7), sharex=True)
+    width = 0.8 / len(names)
+    for ax, key in zip(axes, ("feasible", "arrived"), strict=True):
+        for j, m in enumerate(names):
+            xs, ys, lo, hi = [], [], [], []
+            for i, f in enumerate(fams):
+                r = rows[f].get(m)
+                if r is None or f"{key}_pct" not in r:
+                    continue
+                xs.append(i + (j - (len(names) - 1) / 2) * width)
+                ys.append(r[f"{key}_pct"])
+                lo.append(r[f"{key}_pct"] - r[f"{key}_ci95"][0])
+                hi.append(r[f"{key}_ci95"][1] - r[f"{key}_pct"])
+            ax.bar(xs, ys, width, yerr=[lo, hi], capsize=2, label=LABELS[m])
+        ax.set_ylabel(f"{key} %")
+        ax.set_ylim(0, 105)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(fontsize=8, ncol=len(names))
+    axes[1].set_xticks(range(len(fams)))
+    axes[1].set_xticklabels([f.replace("/", "/\n", 1) for f in fams], fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "suite.png", dpi=110)
+    plt.close(fig)

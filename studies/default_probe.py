@@ -1,0 +1,73 @@
+"""Research probe: candidate EB-MBD defaults on the suite's TUNE seeds (even seeds only).
+
+    PYTHONPATH=src python studies/default_probe.py --configs paper,adaptive,auto --seeds 4 \\
+        --families "circles-cluttered/unicycle/dist-quad" --samples 350 --steps 100
+
+Prints, per family and configuration, feasible %, arrived % and mean final distance.
+Not a benchmark: the machine is shared, and the numbers steer the choice of defaults.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+import ebmbd
+from ebmbd.envs import families as F
+
+
+def configs(n: int, s: int) -> dict:
+    size = dict(num_samples=n, num_steps=s)
+    A = ebmbd.AdaptiveBarrier
+    paper = dict(temperature=0.01, barrier=ebmbd.EmergingBarrier(c_max=0.8, kappa=0.31, mu=1.0))
+    auto = dict(temperature="auto", barrier=A())
+    return {
+        "mbd": ebmbd.MBD(**size),
+        "paper": ebmbd.EBMBD(**size, **paper),
+        "adaptive": ebmbd.EBMBD(**size, temperature=0.01, barrier=A()),
+        "auto": ebmbd.EBMBD(**size, **auto),
+        "auto-ess01": ebmbd.EBMBD(**size, **auto, target_ess=0.01),
+        "auto-ess20": ebmbd.EBMBD(**size, **auto, target_ess=0.2),
+        "auto-restore": ebmbd.EBMBD(**size, **auto, restore=True),
+        "auto-safe": ebmbd.EBMBD(**size, **auto, safeguard=True),
+        "auto-smooth": ebmbd.EBMBD(**size, **auto, noise_correlation=3.0),
+        "auto-sum": ebmbd.EBMBD(**size, temperature="auto", barrier=A(aggregation="sum")),
+        "auto-all": ebmbd.EBMBD(**size, **auto, restore=True, safeguard=True, noise_correlation=3.0),
+        "auto-all-fw": ebmbd.EBMBD(
+            **size, **auto, restore=True, safeguard=True, noise_correlation=3.0, fallback_window=1.0
+        ),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--configs", default="mbd,paper,adaptive,auto")
+    ap.add_argument("--families", default=",".join(F.family_names(scale_variants=False, blackbox=False)))
+    ap.add_argument("--seeds", type=int, default=4, help="number of tune seeds per family")
+    ap.add_argument("--samples", type=int, default=350)
+    ap.add_argument("--steps", type=int, default=100)
+    a = ap.parse_args()
+    cfg = configs(a.samples, a.steps)
+    names = a.configs.split(",")
+    for fam in a.families.split(","):
+        tasks = [F.make_task(fam, s) for s in F.split_seeds("tune", a.seeds)]
+        for name in names:
+            feas, arr, fd = [], [], []
+            t0 = time.time()
+            for t in tasks:
+                r = ebmbd.solve(t.problem, cfg[name], seed=t.seed)
+                d = np.linalg.norm(r.states[-1, :2] - t.target)
+                feas.append(bool(r.feasible))
+                arr.append(bool(r.feasible) and d <= t.threshold)
+                fd.append(d)
+            print(
+                f"{fam:40s} {name:12s} feasible {100 * np.mean(feas):5.1f}  arrived&feasible "
+                f"{100 * np.mean(arr):5.1f}  final dist {np.mean(fd):6.3f}  ({time.time() - t0:.0f}s)",
+                flush=True,
+            )
+
+
+if __name__ == "__main__":
+    main()
