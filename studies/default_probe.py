@@ -19,25 +19,24 @@ from ebmbd.envs import families as F
 
 
 def configs(n: int, s: int) -> dict:
+    """Candidate configurations; ``fw`` = whole-run fallback with the lowest-cost output rule."""
     size = dict(num_samples=n, num_steps=s)
     A = ebmbd.AdaptiveBarrier
     paper = dict(temperature=0.01, barrier=ebmbd.EmergingBarrier(c_max=0.8, kappa=0.31, mu=1.0))
-    auto = dict(temperature="auto", barrier=A())
+    fw = dict(fallback_window=1.0, output_rule="lowest-cost")
+    rel = dict(temperature="auto", barrier=A())
     return {
         "mbd": ebmbd.MBD(**size),
         "paper": ebmbd.EBMBD(**size, **paper),
         "adaptive": ebmbd.EBMBD(**size, temperature=0.01, barrier=A()),
-        "auto": ebmbd.EBMBD(**size, **auto),
-        "auto-ess01": ebmbd.EBMBD(**size, **auto, target_ess=0.01),
-        "auto-ess20": ebmbd.EBMBD(**size, **auto, target_ess=0.2),
-        "auto-restore": ebmbd.EBMBD(**size, **auto, restore=True),
-        "auto-safe": ebmbd.EBMBD(**size, **auto, safeguard=True),
-        "auto-smooth": ebmbd.EBMBD(**size, **auto, noise_correlation=3.0),
-        "auto-sum": ebmbd.EBMBD(**size, temperature="auto", barrier=A(aggregation="sum")),
-        "auto-all": ebmbd.EBMBD(**size, **auto, restore=True, safeguard=True, noise_correlation=3.0),
-        "auto-all-fw": ebmbd.EBMBD(
-            **size, **auto, restore=True, safeguard=True, noise_correlation=3.0, fallback_window=1.0
-        ),
+        "adaptive-fw": ebmbd.EBMBD(**size, temperature=0.01, barrier=A(), **fw),
+        "ess05-fw": ebmbd.EBMBD(**size, temperature="ess", barrier=A(), target_ess=0.05, **fw),
+        "ess01-fw": ebmbd.EBMBD(**size, temperature="ess", barrier=A(), target_ess=0.01, **fw),
+        "rel-fw": ebmbd.EBMBD(**size, **rel, **fw),
+        "rel-smooth-fw": ebmbd.EBMBD(**size, **rel, noise_correlation=3.0, **fw),
+        "rel-sum-fw": ebmbd.EBMBD(**size, temperature="auto", barrier=A(aggregation="sum"), **fw),
+        "rel-safe-fw": ebmbd.EBMBD(**size, **rel, safeguard=True, **fw),
+        "rel-restore-fw": ebmbd.EBMBD(**size, **rel, restore=True, **fw),
     }
 
 

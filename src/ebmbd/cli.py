@@ -27,6 +27,7 @@ def _positive_int(text: str) -> int:
 
 
 def _demo(args) -> int:
+    """The 2D task solved by MBD and by ``EBMBD`` with its defaults, side by side."""
     import numpy as np
 
     import ebmbd
@@ -41,13 +42,17 @@ def _demo(args) -> int:
         raise RunDirError(f"--out {out} already holds demo.png; pass --force to overwrite it")
     out.mkdir(parents=True, exist_ok=True)
     problem = obstacles2d.problem()
-    methods = obstacles2d.methods()
+    size = dict(num_samples=350, num_steps=100)
+    methods = {
+        "MBD": obstacles2d.methods()["mbd"],
+        "EB-MBD (defaults)": ebmbd.EBMBD(**size),
+    }
     panels = {}
-    for name in ("mbd", "eb-mbd"):
-        res = ebmbd.solve_batch(problem, methods[name], seeds=range(args.seeds))
+    for name, method in methods.items():
+        res = ebmbd.solve_batch(problem, method, seeds=range(args.seeds))
         fd = obstacles2d.final_distance(res.states)
         print(
-            f"{name:7s} mean cost {np.mean(res.cost):7.1f}  mean final distance {np.mean(fd):.3f}  "
+            f"{name:18s} mean cost {np.mean(res.cost):7.1f}  mean final distance {np.mean(fd):.3f}  "
             f"feasible {100 * np.mean(res.feasible):3.0f} %  {res.runtime_s[0]:.3f} s/trajectory "
             f"(compile {res.compile_s:.1f} s)"
         )
@@ -57,7 +62,7 @@ def _demo(args) -> int:
         }
     info = problem.info
     path = out / "demo.png"
-    trajectory_figure(panels, info["circles"], info["start"], info["target"], str(path))
+    trajectory_figure(panels, info["circles"], info["start"], info["target"], str(path), legend=True)
     print(f"wrote {path}")
     return 0
 

@@ -33,9 +33,13 @@ def draw_paths(ax, paths: Sequence[np.ndarray], feasible=None, alpha=0.35, lw=1.
 
 
 def trajectory_figure(
-    panels: dict[str, dict], circles, start, target, path: str, ncols: int | None = None
+    panels: dict[str, dict], circles, start, target, path: str, ncols: int | None = None, legend: bool = False
 ) -> None:
-    """One panel per entry: ``{"title": {"paths": [...], "feasible": [...]}}``; saved to ``path``."""
+    """One panel per entry: ``{"title": {"paths": [...], "feasible": [...]}}``; saved to ``path``.
+
+    ``legend=True`` adds a legend to every panel: feasible (green) and infeasible (orange)
+    outputs, start and target.
+    """
     n = len(panels)
     ncols = ncols or n
     nrows = int(np.ceil(n / ncols))
@@ -44,6 +48,16 @@ def trajectory_figure(
         draw_map(ax, circles, start, target)
         draw_paths(ax, d["paths"], d.get("feasible"), alpha=d.get("alpha", 0.35), lw=d.get("lw", 1.2))
         ax.set_title(title, fontsize=10)
+        if legend:
+            from matplotlib.lines import Line2D
+
+            handles = [
+                Line2D([], [], color="tab:green", lw=1.5, label="feasible output"),
+                Line2D([], [], color="tab:orange", lw=1.5, label="infeasible output"),
+                Line2D([], [], marker="^", color="black", ls="", label="start"),
+                Line2D([], [], marker="*", color="tab:blue", ls="", ms=10, label="target"),
+            ]
+            ax.legend(handles=handles, loc="lower right", fontsize=7, framealpha=0.85)
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
     fig.tight_layout()

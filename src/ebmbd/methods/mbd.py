@@ -37,7 +37,7 @@ from typing import Any, ClassVar, Literal, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ebmbd.barriers import Barrier, EmergingBarrier, aggregate_margin, barrier_cost
+from ebmbd.barriers import AdaptiveBarrier, Barrier, aggregate_margin, barrier_cost
 from ebmbd.diffusion import noise_schedule, step_alpha_bar
 from ebmbd.methods.base import Method, feasible_mask, positive_float
 from ebmbd.noise import standard_normal
@@ -71,6 +71,17 @@ def masked_softmax(logits: jnp.ndarray, alive: jnp.ndarray) -> jnp.ndarray:
     return jnp.where(total > 0, w / jnp.where(total > 0, total, 1.0), fallback)
 
 
+def boltzmann_weights(j_hat: jnp.ndarray, temperature) -> jnp.ndarray:
+    """softmax(-Ĵ/λ) over the finite entries of ``j_hat`` (N,), exactly 0 elsewhere."""
+    alive = jnp.isfinite(j_hat)
+    logits = -jnp.where(alive, j_hat, 0.0) / temperature
+    # Huge Ĵ/λ overflows to -inf; then shift by the best Ĵ first (same weights, no overflow).
+    best = jnp.min(jnp.where(alive, j_hat, jnp.inf))
+    shifted = -jnp.where(alive, j_hat - jnp.where(jnp.isfinite(best), best, 0.0), 0.0) / temperature
+    logits = jnp.where(jnp.all(jnp.isfinite(logits)), logits, shifted)
+    return masked_softmax(logits, alive)
+
+
 @dataclass(frozen=True)
 class MBD(Method):
     """Model-Based Diffusion (Pan et al., 2024) with ς_s = 0.
@@ -91,7 +102,7 @@ class MBD(Method):
 
     def __post_init__(self):
         super().__post_init__()
-        if not (self.auto_temperature and self.temperature == "auto"):
+        if not (self.auto_temperature and self.temperature in ("auto", "ess")):
             positive_float("temperature", self.temperature)
         if not 0 < self.beta_start <= self.beta_end < 1:
             raise ValueError(
@@ -134,13 +145,7 @@ class MBD(Method):
 
     def weights(self, state, k, evaluation: Evaluation, j_hat: jnp.ndarray) -> jnp.ndarray:
         """Sample weights ∝ exp(-Ĵ/λ) over alive samples, (N,); see the module doc."""
-        alive = jnp.isfinite(j_hat)
-        logits = -jnp.where(alive, j_hat, 0.0) / self.temperature
-        # Huge Ĵ/λ overflows to -inf; then shift by the best Ĵ first (same weights, no overflow).
-        best = jnp.min(jnp.where(alive, j_hat, jnp.inf))
-        shifted = -jnp.where(alive, j_hat - jnp.where(jnp.isfinite(best), best, 0.0), 0.0) / self.temperature
-        logits = jnp.where(jnp.all(jnp.isfinite(logits)), logits, shifted)
-        return masked_softmax(logits, alive)
+        return boltzmann_weights(j_hat, self.temperature)
 
     def relaxation(self, state, k):
         barrier = self.barrier_schedule
@@ -187,11 +192,18 @@ class MBD(Method):
         return state.x
 
 
+#: With ``temperature="auto"`` the cost is rescaled so that its median over the alive
+#: samples is this value, and λ = ``AUTO_LAMBDA``: the paper's λ = 0.01 on costs of the
+#: paper's size (hundreds), whatever the units of the user's cost.
+REFERENCE_COST = 100.0
+AUTO_LAMBDA = 0.01
+
+
 def ess_weights(score: jnp.ndarray, extra: jnp.ndarray, valid: jnp.ndarray, fraction) -> jnp.ndarray:
     """Weights ∝ exp(-score/λ + extra) over ``valid`` entries with λ set by bisection.
 
     λ is chosen so that the effective sample size (Σw)²/Σw² is ``fraction`` of the
-    number of valid entries (at least 1): 40 bisection steps on log λ over
+    number of valid entries (at least 1): 24 bisection steps on log λ over
     [σ e^-12, σ e^8], σ the spread (std) of ``score`` over the valid entries. Scaling
     ``score`` by any factor scales λ by the same factor, so the weights do not change.
     ``score``, ``extra``, ``valid``: (N,). Returns (N,) weights summing to 1 (uniform
@@ -223,7 +235,7 @@ def ess_weights(score: jnp.ndarray, extra: jnp.ndarray, valid: jnp.ndarray, frac
         return jnp.where(small, mid, lo), jnp.where(small, hi, mid)
 
     lo0 = jnp.log(spread) - 12.0
-    _, hi = jax.lax.fori_loop(0, 40, body, (lo0, lo0 + 20.0))
+    _, hi = jax.lax.fori_loop(0, 24, body, (lo0, lo0 + 20.0))
     return masked_softmax(logits(hi), valid)
 
 
@@ -247,12 +259,42 @@ def correlated(z: jnp.ndarray, length: float) -> jnp.ndarray:
 class EBMBD(MBD):
     """Emerging-Barrier MBD (paper Algorithm 1): MBD on Ĵ = J + b(x, s).
 
+    The paper's configuration is explicit: ``EBMBD(temperature=0.01,
+    barrier=EmergingBarrier(c_max=0.8, kappa=0.31, mu=1.0), fallback_window=0.1,
+    output_rule="iterate")`` (``ebmbd.envs.obstacles2d.methods()``). The defaults need no
+    problem constant: ``temperature="auto"`` (scale-free in the cost), the
+    :class:`~ebmbd.barriers.AdaptiveBarrier` (offsets measured in the constraint's own
+    units) and, with a scale-free temperature (``"auto"`` or ``"ess"``),
+    ``fallback_window=1.0`` (an infeasible final iterate is replaced by the cheapest
+    feasible sample of the whole run) and ``output_rule="lowest-cost"``. With a numeric
+    temperature ``fallback_window`` and ``output_rule`` default to the base method's 0.1
+    and ``"iterate"``, so a configuration that names λ and its barrier is exactly the
+    one it was before these defaults (see ``docs/suite.md`` for what each measured).
+
     Attributes:
         barrier: the schedule of (c_s, μ_s); ``EmergingBarrier`` is the paper's,
             any :class:`ebmbd.barriers.Barrier` works.
+        temperature: λ, a positive number (weights softmax(-Ĵ/λ), the authors' form), or
+            ``"auto"``: J is first rescaled to J̃ = 100 J / median|J| (median over the
+            alive samples of the step) and λ = 0.01, so that multiplying the cost by
+            any positive factor leaves the weights, hence the plan, unchanged (the
+            barrier's μ is then in units of the rescaled cost); or ``"ess"``: weights
+            ∝ exp(-J/λ - b) with λ set each step by bisection so that the effective
+            sample size is ``target_ess`` times the number of alive samples.
+        target_ess: see ``temperature="ess"``.
+        restore: when every sample is dead, weight the samples by their margin
+            (softmax of g at the ``target_ess`` effective sample size) instead of
+            uniformly, so the iterate moves towards feasibility.
+        safeguard: if the weighted mean x̄_s is itself dead (g(x̄_s) + c_s <= 0), replace
+            it by the alive sample of largest weight (one extra evaluation per step).
+        noise_correlation: ℓ > 0 smooths the sampling noise of trajectory decisions
+            along the horizon with a Gaussian kernel of ℓ steps (unit variance per entry).
     """
 
-    barrier: Barrier = EmergingBarrier()
+    temperature: float | str = "auto"
+    fallback_window: float | None = None
+    output_rule: Literal["iterate", "lowest-cost"] | None = None
+    barrier: Barrier = AdaptiveBarrier()
     target_ess: float = 0.05
     restore: bool = False
     safeguard: bool = False
@@ -262,6 +304,11 @@ class EBMBD(MBD):
     auto_temperature: ClassVar[bool] = True
 
     def __post_init__(self):
+        auto = isinstance(self.temperature, str)
+        if self.fallback_window is None:  # resolved here, so the dataclass holds the value in force
+            object.__setattr__(self, "fallback_window", 1.0 if auto else 0.1)
+        if self.output_rule is None:
+            object.__setattr__(self, "output_rule", "lowest-cost" if auto else "iterate")
         super().__post_init__()
         if not 0 < self.target_ess <= 1:
             raise ValueError(f"target_ess must be in (0, 1], got {self.target_ess}; a fraction")
@@ -286,7 +333,14 @@ class EBMBD(MBD):
     def weights(self, state, k, evaluation, j_hat):
         alive = jnp.isfinite(j_hat)
         if self.temperature == "auto":
-            # exp(-J/λ - b): the paper's density with μ dimensionless and λ set from the samples
+            # J in units of its typical size: J~ = REFERENCE_COST · J / median |J| over the alive samples
+            j = evaluation.cost
+            typical = jnp.nanmedian(jnp.where(alive, jnp.abs(j), jnp.nan))
+            typical = jnp.where(jnp.isfinite(typical) & (typical > 0), typical, 1.0)
+            b = j_hat - j
+            w = boltzmann_weights(REFERENCE_COST * j / typical + b, AUTO_LAMBDA)
+        elif self.temperature == "ess":
+            # exp(-J/λ - b) with μ dimensionless and λ set for a target effective sample size
             b = j_hat - evaluation.cost
             w = ess_weights(evaluation.cost, -b, alive, self.target_ess)
         else:

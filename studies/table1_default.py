@@ -1,0 +1,40 @@
+"""Research probe: ``ebmbd.EBMBD(num_samples=350, num_steps=100)`` (every other argument at its
+default) on the paper's Table I task, beside the paper's configuration, seeds 0..N-1.
+
+    PYTHONPATH=src python studies/table1_default.py --seeds 50
+
+Prints feasible %, mean cost, mean final distance and the runtime per trajectory of
+each, measured in the same process (a ratio; absolute times depend on the machine's load).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+import ebmbd
+from ebmbd.envs import obstacles2d
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seeds", type=int, default=50)
+    a = ap.parse_args()
+    problem = obstacles2d.problem()
+    methods = {
+        "paper eb-mbd": obstacles2d.methods()["eb-mbd"],
+        "default": ebmbd.EBMBD(num_samples=350, num_steps=100),
+    }
+    for name, m in methods.items():
+        r = ebmbd.solve_batch(problem, m, seeds=range(a.seeds))
+        fd = obstacles2d.final_distance(r.states)
+        print(
+            f"{name:14s} feasible {100 * np.mean(r.feasible):5.1f} %  mean cost {np.mean(r.cost):7.1f}  "
+            f"mean final distance {np.mean(fd):.3f}  {r.runtime_s[0]:.4f} s/traj",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()

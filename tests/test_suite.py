@@ -1,0 +1,116 @@
+"""The generalisation suite: generated tasks, seed split, NumPy honesty check, scale invariance, CLI."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import ebmbd
+from ebmbd.envs import families as F
+from ebmbd.envs import families_check as C
+from ebmbd.experiments import suite
+
+BASE_2D = list(F.SPECS_2D)
+
+
+def test_split_is_disjoint_and_even_odd():
+    tune, test = F.split_seeds("tune", 50), F.split_seeds("test", 50)
+    assert not set(tune) & set(test)
+    assert all(F.seed_split(s) == "tune" for s in tune) and all(F.seed_split(s) == "test" for s in test)
+    assert F.make_task(BASE_2D[0], 3).split == "test"
+    with pytest.raises(ValueError, match="split"):
+        F.split_seeds("train", 3)
+
+
+@pytest.mark.parametrize("family", BASE_2D)
+def test_tasks_are_connected_with_clear_endpoints(family):
+    for seed in (0, 1):
+        t = F.make_task(family, seed)
+        lo = np.minimum(t.start, t.target) - 2.5
+        hi = np.maximum(t.start, t.target) + 2.5
+        assert F.connected(t.circles, t.boxes, t.start, t.target, lo, hi)
+        assert 5.0 <= np.linalg.norm(t.target - t.start) <= 12.0
+        assert 40 <= t.horizon <= 120
+        # independent geometry (clamp-form box distance) agrees that the endpoints are clear
+        ends = np.stack([t.start, t.target])
+        for box in t.boxes:
+            assert np.all(C.box_distance(ends, box) >= F.ENDPOINT_CLEARANCE - 1e-9)
+        for cx, cy, r in t.circles:
+            assert np.all(np.hypot(ends[:, 0] - cx, ends[:, 1] - cy) - r >= F.ENDPOINT_CLEARANCE - 1e-9)
+
+
+def test_box_distance_forms_agree():
+    rng = np.random.default_rng(0)
+    boxes = np.column_stack(
+        [rng.uniform(-2, 2, (20, 2)), rng.uniform(0.1, 1, (20, 2)), rng.uniform(0, 3, 20)]
+    )
+    pts = rng.uniform(-4, 4, (200, 2))
+    ours = F.numpy_distances(pts, np.zeros((0, 3)), boxes)
+    clamp = np.stack([C.box_distance(pts, b) for b in boxes], -1)
+    np.testing.assert_allclose(ours, clamp, atol=1e-9)
+
+
+@pytest.mark.parametrize("family", ["mixed/bicycle/authors", "boxes/double-integrator/quadratic"])
+def test_no_output_reported_feasible_is_infeasible_in_numpy(family):
+    tasks = [F.make_task(family, s) for s in (0, 2)]
+    method = ebmbd.EBMBD(num_samples=32, num_steps=12)
+    results = suite.solve_tasks(tasks, method, batch=2)
+    for t, r in zip(tasks, results, strict=True):
+        ok, margin = C.feasible(t, r)
+        if bool(r["feasible"]):
+            assert ok, f"{family} seed {t.seed}: JAX margin {r['margin']}, NumPy margin {margin}"
+        if t.kind == "2d":  # the float64 rollout reproduces the solver's states
+            x0 = np.asarray(t.problem.x0, float)
+            states = C.rollout(t.dynamics, x0, r["actions"])
+            np.testing.assert_allclose(states[:, :2], r["states"][:, :2], atol=2e-3)
+            assert abs(margin - float(r["margin"]) / t.constraint_scale) < 2e-3
+
+
+@pytest.mark.parametrize("variant", ["cost x10", "cost x0.1", "constraint x100"])
+def test_default_is_scale_free(variant):
+    base = F.make_task("circles-sparse/point/authors", 0)
+    scaled = F.make_task(f"circles-sparse/point/authors / {variant}", 0)
+    method = ebmbd.EBMBD(num_samples=64, num_steps=15)
+    a, b = suite.solve_tasks([base, scaled], method, batch=2)
+    np.testing.assert_allclose(a["actions"], b["actions"], atol=1e-3)
+    assert bool(a["feasible"]) == bool(b["feasible"])
+
+
+def test_paper_temperature_is_not_scale_free():
+    """The fixed λ of the paper's configuration does change the plan when the cost is scaled."""
+    base = F.make_task("circles-sparse/point/authors", 0)
+    scaled = F.make_task("circles-sparse/point/authors / cost x0.1", 0)
+    method = ebmbd.EBMBD(num_samples=64, num_steps=15, temperature=1.0, barrier=ebmbd.EmergingBarrier())
+    a, b = suite.solve_tasks([base, scaled], method, batch=2)
+    assert np.max(np.abs(a["actions"] - b["actions"])) > 1e-2
+
+
+def test_family_problem_works_with_solve():
+    t = F.make_task("narrow/unicycle/authors", 1)
+    res = ebmbd.solve(t.problem, ebmbd.MBD(num_samples=16, num_steps=4), seed=1)
+    assert res.states.shape == (t.horizon + 1, 3)
+    assert np.isfinite(res.cost)
+
+
+def test_suite_command_tiny_and_resume(tmp_path, capsys):
+    from ebmbd import cli
+
+    out = tmp_path / "s"
+    families = "circles-sparse/point/authors,blackbox-balls/d2"
+    argv = ["reproduce", "suite", "--out", str(out), "--samples", "8", "--steps", "4", "--seeds", "2",
+            "--families", families, "--methods", "mbd,eb-mbd"]  # fmt: skip
+    assert cli.main(argv) == 0
+    rows = json.loads((out / "suite.json").read_text())["rows"]
+    fam = "circles-sparse/point/authors / cost x10"
+    assert set(rows[fam]) == {"mbd", "eb-mbd"} and rows[fam]["mbd"]["tasks"] == 2
+    assert (out / "suite.md").exists() and (out / "suite.png").exists()
+    assert all(r["dishonest"] == 0 for fr in rows.values() for r in fr.values())  # NumPy agrees
+    records = sorted((out / "records").glob("*.json"))
+    assert len(records) == 2 * 2 * 4 * 2  # families x methods x (base + 3 variants) x seeds
+    first = records[0].stat().st_mtime_ns
+    assert cli.main([*argv, "--resume"]) == 0  # nothing left to solve: records untouched
+    assert records[0].stat().st_mtime_ns == first
+    assert cli.main([*argv[:-2], "--methods", "mbd", "--samples", "16", "--resume"]) == 2
+    assert "other settings" in capsys.readouterr().err
