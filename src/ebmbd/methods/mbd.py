@@ -34,9 +34,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal, NamedTuple
 
+import jax
 import jax.numpy as jnp
 
-from ebmbd.barriers import Barrier, EmergingBarrier, aggregate_margin, barrier_cost
+from ebmbd.barriers import AdaptiveBarrier, Barrier, aggregate_margin, barrier_cost
 from ebmbd.diffusion import noise_schedule, step_alpha_bar
 from ebmbd.methods.base import Method, feasible_mask, masked_softmax, positive_float
 from ebmbd.noise import standard_normal
@@ -46,6 +47,17 @@ from ebmbd.problems import Evaluation
 class MBDState(NamedTuple):
     x: jnp.ndarray
     barrier: Any = ()
+
+
+def boltzmann_weights(j_hat: jnp.ndarray, temperature) -> jnp.ndarray:
+    """softmax(-Ĵ/λ) over the finite entries of ``j_hat`` (N,), exactly 0 elsewhere."""
+    alive = jnp.isfinite(j_hat)
+    logits = -jnp.where(alive, j_hat, 0.0) / temperature
+    # Huge Ĵ/λ overflows to -inf; then shift by the best Ĵ first (same weights, no overflow).
+    best = jnp.min(jnp.where(alive, j_hat, jnp.inf))
+    shifted = -jnp.where(alive, j_hat - jnp.where(jnp.isfinite(best), best, 0.0), 0.0) / temperature
+    logits = jnp.where(jnp.all(jnp.isfinite(logits)), logits, shifted)
+    return masked_softmax(logits, alive)
 
 
 @dataclass(frozen=True)
@@ -64,10 +76,12 @@ class MBD(Method):
     sampling_variance: Literal["posterior", "algorithm"] = "posterior"
 
     name: ClassVar[str] = "mbd"
+    auto_temperature: ClassVar[bool] = False
 
     def __post_init__(self):
         super().__post_init__()
-        positive_float("temperature", self.temperature)
+        if not (self.auto_temperature and self.temperature in ("auto", "ess")):
+            positive_float("temperature", self.temperature)
         if not 0 < self.beta_start <= self.beta_end < 1:
             raise ValueError(
                 "need 0 < beta_start <= beta_end < 1, got "
@@ -100,8 +114,16 @@ class MBD(Method):
 
     def sample(self, state, k, key, shape):
         ab = step_alpha_bar(self.schedule, k)
-        noise = standard_normal(key, (self.num_samples, *shape), self.noise)
+        noise = self.draw_noise(key, (self.num_samples, *shape))
         return state.x / jnp.sqrt(ab) + self.sampling_std(k) * noise
+
+    def draw_noise(self, key, shape) -> jnp.ndarray:
+        """The standard-normal perturbations ε of the samples, ``shape`` (N, *decision_shape)."""
+        return standard_normal(key, shape, self.noise)
+
+    def weights(self, state, k, evaluation: Evaluation, j_hat: jnp.ndarray) -> jnp.ndarray:
+        """Sample weights ∝ exp(-Ĵ/λ) over alive samples, (N,); see the module doc."""
+        return boltzmann_weights(j_hat, self.temperature)
 
     def relaxation(self, state, k):
         barrier = self.barrier_schedule
@@ -125,14 +147,10 @@ class MBD(Method):
     def update(self, state, k, samples, evaluation, problem):
         j_hat = self.augmented_cost(state, k, evaluation)
         alive = jnp.isfinite(j_hat)
-        logits = -jnp.where(alive, j_hat, 0.0) / self.temperature
-        # Huge Ĵ/λ overflows to -inf; then shift by the best Ĵ first (same weights, no overflow).
-        best = jnp.min(jnp.where(alive, j_hat, jnp.inf))
-        shifted = -jnp.where(alive, j_hat - jnp.where(jnp.isfinite(best), best, 0.0), 0.0) / self.temperature
-        logits = jnp.where(jnp.all(jnp.isfinite(logits)), logits, shifted)
-        weights = masked_softmax(logits, alive)
+        weights = self.weights(state, k, evaluation, j_hat)
         mean = jnp.tensordot(weights, samples, axes=1)
         mean = self.post_mean(state, k, mean, problem)
+        mean = self.safeguard_mean(state, k, mean, samples, weights, alive, problem)
         barrier = self.barrier_schedule
         bstate = state.barrier
         if barrier is not None:
@@ -144,25 +162,139 @@ class MBD(Method):
         """Hook on the weighted mean x̄_s before the DDPM update; identity here."""
         return mean
 
+    def safeguard_mean(self, state, k, mean, samples, weights, alive, problem):
+        """Hook on x̄_s after ``post_mean``; identity here (see ``EBMBD.safeguard``)."""
+        return mean
+
     def iterate(self, state):
         return state.x
+
+
+#: With ``temperature="auto"`` the cost is rescaled so that its median over the alive
+#: samples is this value, and λ = ``AUTO_LAMBDA``: the paper's λ = 0.01 on costs of the
+#: paper's size (hundreds), whatever the units of the user's cost.
+REFERENCE_COST = 100.0
+AUTO_LAMBDA = 0.01
+
+
+def ess_weights(score: jnp.ndarray, extra: jnp.ndarray, valid: jnp.ndarray, fraction) -> jnp.ndarray:
+    """Weights ∝ exp(-score/λ + extra) over ``valid`` entries with λ set by bisection.
+
+    λ is chosen so that the effective sample size (Σw)²/Σw² is ``fraction`` of the
+    number of valid entries (at least 1): 24 bisection steps on log λ over
+    [σ e^-12, σ e^8], σ the spread (std) of ``score`` over the valid entries. Scaling
+    ``score`` by any factor scales λ by the same factor, so the weights do not change.
+    ``score``, ``extra``, ``valid``: (N,). Returns (N,) weights summing to 1 (uniform
+    over all N if nothing is valid).
+    """
+    n = jnp.sum(valid)
+    target = jnp.maximum(1.0, fraction * n)
+    s = jnp.where(valid, score, 0.0)
+    s = s - jnp.min(jnp.where(valid, s, jnp.inf))
+    s = jnp.where(valid & jnp.isfinite(s), s, 0.0)
+    e = jnp.where(valid, extra, 0.0)
+    mean = jnp.sum(s) / jnp.maximum(n, 1)
+    spread = jnp.sqrt(jnp.sum(jnp.where(valid, (s - mean) ** 2, 0.0)) / jnp.maximum(n, 1))
+    spread = jnp.where(spread > 0, spread, 1.0)
+
+    def logits(log_lam):
+        return jnp.where(valid, -s / jnp.exp(log_lam) + e, -jnp.inf)
+
+    def ess(log_lam):
+        lg = logits(log_lam)
+        w = jnp.exp(lg - jnp.max(lg))
+        w = jnp.where(valid, w, 0.0)
+        return jnp.sum(w) ** 2 / jnp.maximum(jnp.sum(w * w), 1e-30)
+
+    def body(_, bounds):
+        lo, hi = bounds
+        mid = 0.5 * (lo + hi)
+        small = ess(mid) < target
+        return jnp.where(small, mid, lo), jnp.where(small, hi, mid)
+
+    lo0 = jnp.log(spread) - 12.0
+    _, hi = jax.lax.fori_loop(0, 24, body, (lo0, lo0 + 20.0))
+    return masked_softmax(logits(hi), valid)
+
+
+def correlated(z: jnp.ndarray, length: float) -> jnp.ndarray:
+    """Smooth standard-normal draws z (N, H, ...) along axis 1 with a Gaussian kernel.
+
+    ε_t = Σ_j K_tj z_j, K_tj ∝ exp(-(t - j)² / (2 ℓ²)) with each row of unit norm, so
+    every ε_t is still N(0, 1) but neighbouring steps are correlated (ℓ = ``length``
+    steps). Decisions with a single axis (black-box ``Problem``) are left as they are.
+    """
+    if length <= 0 or z.ndim < 3:
+        return z
+    h = z.shape[1]
+    t = jnp.arange(h, dtype=z.dtype)
+    k = jnp.exp(-((t[:, None] - t[None, :]) ** 2) / (2.0 * length**2))
+    k = k / jnp.sqrt(jnp.sum(k * k, axis=1, keepdims=True))
+    return jnp.einsum("tj,nj...->nt...", k, z)
 
 
 @dataclass(frozen=True)
 class EBMBD(MBD):
     """Emerging-Barrier MBD (paper Algorithm 1): MBD on Ĵ = J + b(x, s).
 
+    The paper's configuration is explicit: ``EBMBD(temperature=0.01,
+    barrier=EmergingBarrier(c_max=0.8, kappa=0.31, mu=1.0), fallback_window=0.1,
+    output_rule="iterate")`` (``ebmbd.envs.obstacles2d.methods()``). The defaults need no
+    problem constant: ``temperature="auto"`` (scale-free in the cost), the
+    :class:`~ebmbd.barriers.AdaptiveBarrier` (offsets measured in the constraint's own
+    units) and, with a scale-free temperature (``"auto"`` or ``"ess"``),
+    ``fallback_window=1.0`` (an infeasible final iterate is replaced by the cheapest
+    feasible sample of the whole run) and ``output_rule="lowest-cost"``. With a numeric
+    temperature ``fallback_window`` and ``output_rule`` default to the base method's 0.1
+    and ``"iterate"``, so a configuration that names λ and its barrier is exactly the
+    one it was before these defaults (see ``docs/suite.md`` for what each measured).
+
     Attributes:
         barrier: the schedule of (c_s, μ_s); ``EmergingBarrier`` is the paper's,
             any :class:`ebmbd.barriers.Barrier` works.
+        temperature: λ, a positive number (weights softmax(-Ĵ/λ), the authors' form), or
+            ``"auto"``: J is first rescaled to J̃ = 100 J / median|J| (median over the
+            alive samples of the step) and λ = 0.01, so that multiplying the cost by
+            any positive factor leaves the weights, hence the plan, unchanged (the
+            barrier's μ is then in units of the rescaled cost); or ``"ess"``: weights
+            ∝ exp(-J/λ - b) with λ set each step by bisection so that the effective
+            sample size is ``target_ess`` times the number of alive samples.
+        target_ess: see ``temperature="ess"``.
+        restore: when every sample is dead, weight the samples by their margin
+            (softmax of g at the ``target_ess`` effective sample size) instead of
+            uniformly, so the iterate moves towards feasibility.
+        safeguard: if the weighted mean x̄_s is itself dead (g(x̄_s) + c_s <= 0), replace
+            it by the alive sample of largest weight (one extra evaluation per step).
+        noise_correlation: ℓ > 0 smooths the sampling noise of trajectory decisions
+            along the horizon with a Gaussian kernel of ℓ steps (unit variance per entry).
     """
 
-    barrier: Barrier = EmergingBarrier()
+    temperature: float | str = "auto"
+    fallback_window: float | None = None
+    output_rule: Literal["iterate", "lowest-cost"] | None = None
+    barrier: Barrier = AdaptiveBarrier()
+    target_ess: float = 0.05
+    restore: bool = False
+    safeguard: bool = False
+    noise_correlation: float = 0.0
 
     name: ClassVar[str] = "eb-mbd"
+    auto_temperature: ClassVar[bool] = True
 
     def __post_init__(self):
+        auto = isinstance(self.temperature, str)
+        if self.fallback_window is None:  # resolved here, so the dataclass holds the value in force
+            object.__setattr__(self, "fallback_window", 1.0 if auto else 0.1)
+        if self.output_rule is None:
+            object.__setattr__(self, "output_rule", "lowest-cost" if auto else "iterate")
         super().__post_init__()
+        if not 0 < self.target_ess <= 1:
+            raise ValueError(f"target_ess must be in (0, 1], got {self.target_ess}; a fraction")
+        for nm in ("restore", "safeguard"):
+            if not isinstance(getattr(self, nm), bool):
+                raise TypeError(f"{nm} must be True or False, got {getattr(self, nm)!r}")
+        if not (isinstance(self.noise_correlation, int | float) and self.noise_correlation >= 0):
+            raise ValueError(f"noise_correlation must be a number >= 0, got {self.noise_correlation!r}")
         if not isinstance(self.barrier, Barrier):
             raise TypeError(
                 f"barrier must be an ebmbd Barrier such as ebmbd.EmergingBarrier(...), "
@@ -173,5 +305,40 @@ class EBMBD(MBD):
     def barrier_schedule(self) -> Barrier:
         return self.barrier
 
+    def draw_noise(self, key, shape):
+        return correlated(super().draw_noise(key, shape), float(self.noise_correlation))
 
-__all__ = ["MBD", "EBMBD", "MBDState", "masked_softmax", "aggregate_margin"]
+    def weights(self, state, k, evaluation, j_hat):
+        alive = jnp.isfinite(j_hat)
+        if self.temperature == "auto":
+            # J in units of its typical size: J~ = REFERENCE_COST · J / median |J| over the alive samples
+            j = evaluation.cost
+            typical = jnp.nanmedian(jnp.where(alive, jnp.abs(j), jnp.nan))
+            typical = jnp.where(jnp.isfinite(typical) & (typical > 0), typical, 1.0)
+            b = j_hat - j
+            w = boltzmann_weights(REFERENCE_COST * j / typical + b, AUTO_LAMBDA)
+        elif self.temperature == "ess":
+            # exp(-J/λ - b) with μ dimensionless and λ set for a target effective sample size
+            b = j_hat - evaluation.cost
+            w = ess_weights(evaluation.cost, -b, alive, self.target_ess)
+        else:
+            w = super().weights(state, k, evaluation, j_hat)
+        if not self.restore:
+            return w
+        g = aggregate_margin(evaluation.constraints)
+        finite = jnp.isfinite(g) & jnp.isfinite(evaluation.cost)
+        towards_feasible = ess_weights(-g, jnp.zeros_like(g), finite, self.target_ess)
+        return jnp.where(jnp.any(alive), w, towards_feasible)
+
+    def safeguard_mean(self, state, k, mean, samples, weights, alive, problem):
+        if not self.safeguard:
+            return mean
+        offset, _ = self.relaxation(state, k)
+        ev = problem.evaluate(mean[None].astype(samples.dtype))
+        g = aggregate_margin(ev.constraints)[0]
+        ok = (g + offset > 0) & jnp.isfinite(ev.cost[0])
+        best = samples[jnp.argmax(jnp.where(alive, weights, -1.0))]
+        return jnp.where(ok | ~jnp.any(alive), mean, best.astype(mean.dtype))
+
+
+__all__ = ["MBD", "EBMBD", "MBDState", "masked_softmax", "aggregate_margin", "ess_weights", "correlated"]
