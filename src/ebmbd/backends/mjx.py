@@ -19,12 +19,13 @@ class MJXBackend:
 
     Args:
         model: the ``mujoco.MjModel`` (put on the device with ``mjx.put_model``).
-        qpos0: initial configuration x_0, shape (nq,); velocities start at zero.
+        qpos0: initial configuration x_0, shape (nq,).
+        qvel0: initial velocities, shape (nv,); None for zero.
     """
 
     name = "mjx"
 
-    def __init__(self, model: mujoco.MjModel, qpos0):
+    def __init__(self, model: mujoco.MjModel, qpos0, qvel0=None):
         from mujoco import mjx
 
         if not isinstance(model, mujoco.MjModel):
@@ -37,6 +38,11 @@ class MJXBackend:
         self._mjx = mjx
         self.mx = mjx.put_model(model)
         self.d0 = mjx.make_data(self.mx).replace(qpos=jnp.asarray(qpos0, jnp.float32))
+        if qvel0 is not None:
+            qvel0 = np.asarray(qvel0, dtype=np.float64)
+            if qvel0.shape != (model.nv,):
+                raise ValueError(f"qvel0 must have shape ({model.nv},), got {qvel0.shape}")
+            self.d0 = self.d0.replace(qvel=jnp.asarray(qvel0, jnp.float32))
 
     def _rollout_one(self, controls: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
         mjx, mx = self._mjx, self.mx

@@ -33,7 +33,8 @@ class NativeBackend:
 
     Args:
         model: the ``mujoco.MjModel``.
-        qpos0: initial configuration x_0, shape (nq,); velocities start at zero.
+        qpos0: initial configuration x_0, shape (nq,).
+        qvel0: initial velocities, shape (nv,); None for zero.
         nthread: rollout threads; default ``os.cpu_count()``.
         chunk_size: rollouts per thread-pool task; default ``max(1, nbatch // (4 nthread))``.
     """
@@ -41,7 +42,12 @@ class NativeBackend:
     name = "mujoco"
 
     def __init__(
-        self, model: mujoco.MjModel, qpos0, nthread: int | None = None, chunk_size: int | None = None
+        self,
+        model: mujoco.MjModel,
+        qpos0,
+        nthread: int | None = None,
+        chunk_size: int | None = None,
+        qvel0=None,
     ):
         if not isinstance(model, mujoco.MjModel):
             raise TypeError(f"model must be a mujoco.MjModel, got {type(model).__name__}")
@@ -57,6 +63,11 @@ class NativeBackend:
         self.chunk_size = chunk_size
         data = mujoco.MjData(model)
         data.qpos[:] = qpos0
+        if qvel0 is not None:
+            qvel0 = np.asarray(qvel0, dtype=np.float64)
+            if qvel0.shape != (model.nv,):
+                raise ValueError(f"qvel0 must have shape ({model.nv},), got {qvel0.shape}")
+            data.qvel[:] = qvel0
         mujoco.mj_forward(model, data)
         self._spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
         self.initial_state = np.zeros((1, mujoco.mj_stateSize(model, self._spec)))

@@ -43,6 +43,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--samples", type=int, default=None, help="override samples per step (default: Table II's)"
     )
     p.add_argument("--steps", type=int, default=None, help="override diffusion steps (default: Table II's)")
+    p.add_argument(
+        "--clearance",
+        choices=("analytic", "mujoco"),
+        default="analytic",
+        help="g: analytic (hand-written UVMS problem, default) or mujoco (ebmbd.MujocoProblem, "
+        "MuJoCo distance sensors)",
+    )
     p.add_argument("--no-extras", action="store_true", help="skip the iterate figure and the video")
     p.add_argument("--out", required=True, help="output directory (created if missing)")
     g = p.add_mutually_exclusive_group()
@@ -87,7 +94,8 @@ def _problem(args):
     from ebmbd.envs import uvms
 
     kwargs = {} if args.horizon is None else {"horizon": args.horizon}
-    return uvms.problem(backend=args.backend, **kwargs)
+    clearance = getattr(args, "clearance", "analytic")
+    return uvms.problem(backend=args.backend, clearance=clearance, **kwargs)
 
 
 def _methods(args) -> dict:
@@ -306,6 +314,7 @@ def main(args: argparse.Namespace) -> int:
     settings = {
         "problem": {
             "backend": args.backend,
+            "clearance": getattr(args, "clearance", "analytic"),
             "horizon": problem.horizon,
             "timestep_s": problem.info["timestep"],
             "control_weights": problem.control_weights,

@@ -25,6 +25,14 @@ published figures (``shared/reference/uvms.md``); see its header comment.
 
 ``problem(backend="mujoco")`` uses native ``mujoco.rollout`` (CPU);
 ``backend="mjx"`` the same model through MJX (GPU).
+
+``problem(clearance="mujoco")`` builds the same task as a configuration of the
+generic :class:`ebmbd.MujocoProblem` (:func:`generic_problem`): g from MuJoCo's
+own distance sensors (hull against the box's shell, each arm capsule against
+the nine walls), four entries as above. ``generic_problem(clearance="analytic")``
+is the generic path with the analytic g of ``geometry`` instead. Outside contact
+the two clearances agree to float rounding; inside contact they are different
+penetration measures (``tests/test_mujoco_problem.py`` checks both).
 """
 
 from __future__ import annotations
@@ -146,6 +154,7 @@ def problem(
     timestep: float | None = None,
     arm_start: tuple[float, float, float] = ARM_START,
     control_weights=CONTROL_WEIGHTS,
+    clearance: str = "analytic",
     **backend_options,
 ) -> UVMSProblem:
     """The UVMS task of Table II.
@@ -156,8 +165,22 @@ def problem(
         timestep: override the model's timestep in seconds.
         arm_start: the arm joints (E, D, C) at x_0, in rad.
         control_weights: Λ's diagonal, 11 non-negative numbers.
+        clearance: ``"analytic"`` (this module's hand-written problem, the default) or
+            ``"mujoco"`` (:func:`generic_problem`: ``ebmbd.MujocoProblem`` with MuJoCo's distances).
         backend_options: passed to the backend, e.g. ``nthread=2`` for ``"mujoco"``.
     """
+    if clearance not in ("analytic", "mujoco"):
+        raise ValueError(f"clearance must be 'analytic' or 'mujoco', got {clearance!r}")
+    if clearance == "mujoco":
+        return generic_problem(
+            backend,
+            horizon,
+            clearance="mujoco",
+            timestep=timestep,
+            arm_start=arm_start,
+            control_weights=control_weights,
+            **backend_options,
+        )
     if isinstance(horizon, bool) or not isinstance(horizon, int | np.integer) or horizon <= 0:
         raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
     weights = np.asarray(control_weights, dtype=np.float64)
@@ -178,6 +201,37 @@ def problem(
         ctrl_low=model.actuator_ctrlrange[:, 0].copy(),
         ctrl_high=model.actuator_ctrlrange[:, 1].copy(),
         info={"backend": backend, "timestep": float(model.opt.timestep), "qpos0": qpos0, "model": model},
+    )
+
+
+def generic_problem(
+    backend: str = "mujoco",
+    horizon: int = 100,
+    *,
+    clearance: str = "mujoco",
+    timestep: float | None = None,
+    arm_start: tuple[float, float, float] = ARM_START,
+    control_weights=CONTROL_WEIGHTS,
+    **backend_options,
+):
+    """The UVMS task as a configuration of :class:`ebmbd.MujocoProblem`.
+
+    The same model, x_0, decision map, J and success as :func:`problem`; g is
+    ``clearance="mujoco"``: MuJoCo's distance sensors (hull vs ``shell``, each of
+    ``housing``, ``upper_arm``, ``forearm`` vs the 9 walls, 4 entries), or
+    ``"analytic"``: ``task.clearance`` as the problem's ``constraint``.
+    Returns a :class:`UVMSMujocoProblem`.
+    """
+    from ebmbd.envs.uvms import generic
+
+    return generic.build(
+        backend,
+        horizon,
+        clearance=clearance,
+        timestep=timestep,
+        arm_start=tuple(arm_start),
+        control_weights=control_weights,
+        **backend_options,
     )
 
 
@@ -216,4 +270,4 @@ def methods() -> dict:
     }
 
 
-__all__ = ["MODEL_PATH", "UVMSProblem", "problem", "methods", "load_model", "initial_qpos"]
+__all__ = ["MODEL_PATH", "UVMSProblem", "problem", "generic_problem", "methods", "load_model", "initial_qpos"]
