@@ -10,6 +10,7 @@ from ebmbd.methods.nlp import DirectNLP, solve_direct
 from ebmbd.problems import Evaluation, Problem, TrajectoryProblem
 from ebmbd.result import History, SolveResult
 from ebmbd.solver import clear_cache, solve, solve_batch
+from ebmbd.envs.mujoco_problem import MujocoProblem  # noqa: E402, I001
 
 __version__ = "0.1.0"
 
@@ -38,4 +39,5 @@ __all__ = [
     "noise",
     "presets",
     "clear_cache",
+    "MujocoProblem",
 ]
