@@ -1,0 +1,485 @@
+"""Receding-horizon control with a planner of this library: warm starts, a safety shield and a tick log.
+
+A :class:`Controller` holds a *task* (a factory of problems from the measured
+state) and a method, and replans every ``replan_every`` control steps:
+
+* **Task protocol.** ``task.decision_shape`` (H, m); ``task.params(measurement, t)``
+  turns a measurement at control step t into a pytree of arrays (host side);
+  ``task.problem(params)`` builds the problem from them and is called inside
+  ``jax.jit`` (``params`` may be tracers), so one compilation serves every replan;
+  ``task.action(decision_row)`` maps one row y_t of a plan to the physical action u_t.
+* **Warm start.** The plan being executed is shifted by the steps elapsed since it
+  was made (the tail padded with zeros, the hold action of the tasks here, or by
+  repeating the last row). For the MBD family (MBD, EB-MBD) the reverse process
+  starts at reverse step k₀ = S - ``warm_steps`` instead of k = 0: the iterate is
+  x_s = √ᾱ_s · y_shift (s = S - k₀; the mean of the forward-noised plan, see
+  :class:`WarmStart`), and only the last ``warm_steps`` steps of the schedule run,
+  with their small sampling noise σ_s and, for EB-MBD, their small offsets c_s (the
+  annealing of DIAL-MPC run from a partial noise level). MPPI starts its mean at the
+  shifted plan with the late, small sampling std; CEM starts its mean there. A warm
+  start needs a plan worth keeping: while the executed plan is not feasible from the
+  last measurement (say the first plan failed), replans are cold solves instead.
+* **Shield.** A new plan replaces the executed one only if it is feasible from the
+  measured state (g >= 0 for the model); otherwise the executed plan's remainder
+  (the backup, the last plan that was feasible from a measured state) is rechecked
+  from the new measurement and kept (``backup_used``); if neither is feasible the
+  one with the larger margin is executed and the tick's status says ``unsafe``.
+* **Tick log.** One :class:`Tick` per control step: state, action, min clearance of
+  the plant, barrier offset c at the replan's first step, solve time, whether the
+  backup was used, status.
+* **Real-time loop.** With ``realtime=True`` a replan's wall time w delays it: the
+  plant keeps executing the old plan for d = ⌈w / dt⌉ steps and the new plan, made
+  for the state measured before the solve, is applied from its row d on. Either way
+  the episode reports the real-time factor, simulated time over the wall time spent
+  in the loop after the first plan (which, as a vehicle would plan at rest, is
+  computed before the episode starts).
+
+A *plant* is the world the controller acts on, which may differ from the model:
+``plant.measure() -> measurement``, ``plant.step(action)``, ``plant.clearance() ->
+float`` (true signed distance of the current state), ``plant.state() -> array`` (the
+true state reported in the log), ``plant.dt`` (seconds per control step).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, ClassVar, Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ebmbd.barriers import aggregate_margin
+from ebmbd.methods.base import Method
+from ebmbd.methods.cem import CEM
+from ebmbd.methods.mbd import MBD
+from ebmbd.methods.mppi import MPPI
+from ebmbd.solver import run as _run_reverse_process
+
+
+@dataclass(frozen=True, eq=False)
+class WarmStart(Method):
+    """A method started from a given plan at reverse step k₀ = base.num_steps - num_steps.
+
+    It runs the hooks of ``base`` at steps k₀..S-1 only (S = ``base.num_steps``), so
+    its schedule (ᾱ, σ_s, c_s, μ_s, MPPI's std) is the tail of the base method's.
+
+    * MBD family: x_s = √ᾱ_s · ``plan`` (+ √(1 - ᾱ_s) ε with ``renoise``), s = S - k₀,
+      the DDPM forward process at noise level s applied to the plan (without ε, its
+      mean). The barrier state is the base's initial one.
+    * MPPI: mean = ``plan``; the std is the base's std at iterations k₀..S-1.
+    * CEM: mean = ``plan``, std the base's ``init_std``.
+
+    Attributes:
+        base: the method, an ``MBD``/``EBMBD``, ``MPPI`` or ``CEM``.
+        plan: the warm-start decision, shape ``decision_shape`` (may be a tracer).
+        renoise: add the forward-process noise to the iterate (MBD family only).
+    """
+
+    base: Method | None = None
+    plan: Any = None
+    renoise: bool = False
+
+    name: ClassVar[str] = "warm-start"
+
+    def __post_init__(self):
+        if not isinstance(self.base, MBD | MPPI | CEM):
+            raise TypeError("WarmStart supports MBD, EBMBD, MPPI and CEM, got " + type(self.base).__name__)
+        super().__post_init__()
+        if self.num_steps > self.base.num_steps:
+            raise ValueError(
+                f"warm_steps must be <= the method's num_steps ({self.base.num_steps}), got {self.num_steps}"
+            )
+
+    @property
+    def start_step(self) -> int:
+        """k₀: the first reverse step run."""
+        return self.base.num_steps - self.num_steps
+
+    def init(self, shape, key):
+        state = self.base.init(shape, key)
+        plan = jnp.asarray(self.plan, jnp.result_type(float))
+        if isinstance(self.base, MBD):
+            k0 = self.start_step
+            # ᾱ_s for s = S - k₀: the level x_s has after step k₀ - 1 (ᾱ_S at k₀ = 0)
+            ab = self.base.schedule.alpha_bars[self.base.num_steps - 1 - max(k0 - 1, 0)]
+            x = jnp.sqrt(ab) * plan
+            if self.renoise:
+                x = x + jnp.sqrt(1.0 - ab) * jax.random.normal(jax.random.fold_in(key, 1), shape, x.dtype)
+            return state._replace(x=x.astype(state.x.dtype))
+        return state._replace(mean=plan.astype(state.mean.dtype))
+
+    def sample(self, state, k, key, shape):
+        return self.base.sample(state, k + self.start_step, key, shape)
+
+    def update(self, state, k, samples, evaluation, problem):
+        return self.base.update(state, k + self.start_step, samples, evaluation, problem)
+
+    def iterate(self, state):
+        return self.base.iterate(state)
+
+    def relaxation(self, state, k):
+        return self.base.relaxation(state, k + self.start_step)
+
+    def alive(self, state, k, evaluation):
+        return self.base.alive(state, k + self.start_step, evaluation)
+
+
+def warm_start(method: Method, plan, warm_steps: int, renoise: bool = False) -> WarmStart:
+    """``method`` restarted from ``plan`` for its last ``warm_steps`` reverse steps."""
+    return WarmStart(
+        num_samples=method.num_samples,
+        num_steps=int(warm_steps),
+        fallback_window=method.fallback_window,
+        output_rule=method.output_rule,
+        noise=method.noise,
+        base=method,
+        plan=plan,
+        renoise=renoise,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class Tightened:
+    """``problem`` with every constraint entry tightened by ``margin``: g_k - δ >= 0.
+
+    A robust-MPC constraint tightening: a plan feasible here keeps a clearance of at
+    least δ for the model, which absorbs disturbances between replans.
+    """
+
+    problem: Any
+    margin: float
+
+    @property
+    def decision_shape(self):
+        return self.problem.decision_shape
+
+    def evaluate(self, decisions):
+        ev = self.problem.evaluate(decisions)
+        return ev._replace(constraints=ev.constraints - self.margin)
+
+    def outputs(self, decision):
+        return self.problem.outputs(decision)
+
+    def __getattr__(self, name):
+        return getattr(self.problem, name)
+
+
+_COMPILED: dict = {}
+
+
+def _is_positive_int(v) -> bool:
+    return not isinstance(v, bool) and isinstance(v, int | np.integer) and v >= 1
+
+
+def shift_plan(plan: np.ndarray, steps: int, pad: Literal["zeros", "repeat"] = "zeros") -> np.ndarray:
+    """The plan (H, m) advanced by ``steps`` rows, its tail padded with zeros or the last row."""
+    plan = np.asarray(plan)
+    steps = int(min(max(steps, 0), plan.shape[0]))
+    if steps == 0:
+        return plan.copy()
+    fill = np.zeros_like(plan[:1]) if pad == "zeros" else plan[-1:]
+    return np.concatenate([plan[steps:], np.repeat(fill, steps, axis=0)], axis=0)
+
+
+@dataclass
+class Tick:
+    """One control step of an episode.
+
+    Attributes:
+        t: control step. state: the plant's true state before the action.
+        action: the physical action applied. clearance: true min signed distance before it.
+        offset: c_s at the first step of the replan in force (0 without a barrier).
+        solve_s: wall time of the replan made at this tick (0 if none).
+        backup_used: the executed plan is the backup, a new plan having been infeasible.
+        status: ``"plan"`` (a replan adopted), ``"backup"``, ``"unsafe"`` (no plan feasible
+            from the measurement), ``"follow"`` (no replan this tick).
+        margin: model margin of the executed plan when it was checked last.
+    """
+
+    t: int
+    state: list
+    action: list
+    clearance: float
+    offset: float
+    solve_s: float
+    backup_used: bool
+    status: str
+    margin: float
+
+
+@dataclass
+class Episode:
+    """The outcome of :func:`Controller.run`."""
+
+    ticks: list[Tick]
+    states: np.ndarray  # (T+1, n) true states x_0..x_T
+    clearance: np.ndarray  # (T+1,) true clearance of x_0..x_T
+    replans: int
+    cold_replans: int  # replans run cold (every step) because no feasible plan was held
+    backups: int
+    unsafe: int
+    evaluations: int  # sample evaluations of every replan after the first plan
+    first_evaluations: int
+    first_solve_s: float
+    loop_wall_s: float
+    simulated_s: float
+    replan_wall_s: float
+    first_feasible: bool
+
+    @property
+    def min_clearance(self) -> float:
+        return float(np.min(self.clearance))
+
+    @property
+    def collided(self) -> bool:
+        return bool(np.min(self.clearance) < 0)
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.simulated_s / self.loop_wall_s if self.loop_wall_s > 0 else math.inf
+
+    @property
+    def replan_hz(self) -> float:
+        return self.replans / self.replan_wall_s if self.replan_wall_s > 0 else math.inf
+
+
+@dataclass(eq=False)
+class Controller:
+    """Receding-horizon controller (see the module docstring).
+
+    Attributes:
+        task: the problem factory.
+        method: the planner used for replans.
+        replan_every: control steps between replans (>= 1).
+        warm_steps: reverse steps of a warm replan; None: every replan is a cold solve of
+            ``method`` (all its steps, from noise).
+        initial_method: the planner of the first plan, made before the episode (default:
+            ``method``, cold).
+        shield: check new plans and fall back to the backup (see the module docstring);
+            False adopts every new plan.
+        pad: how a shifted plan's tail is filled, ``"zeros"`` or ``"repeat"``.
+        realtime: delay each plan by its wall time (see the module docstring).
+        open_loop: never replan: execute the first plan blind.
+        tighten: δ >= 0, the constraint margin every plan must keep for the model
+            (:class:`Tightened`); the shield checks the tightened constraint too.
+
+    Compiled pieces are cached per ``task.cache_key`` (or the task's id when it has
+    none): tasks with equal keys must build problems of the same structure, differing
+    only in ``params``.
+    """
+
+    task: Any
+    method: Method
+    replan_every: int = 1
+    warm_steps: int | None = None
+    initial_method: Method | None = None
+    shield: bool = True
+    pad: Literal["zeros", "repeat"] = "zeros"
+    realtime: bool = False
+    open_loop: bool = False
+    tighten: float = 0.0
+
+    def __post_init__(self):
+        if not isinstance(self.method, Method):
+            raise TypeError(f"method must be an ebmbd method, got {type(self.method).__name__}")
+        if not _is_positive_int(self.replan_every):
+            raise ValueError(f"replan_every must be a positive integer, got {self.replan_every!r}")
+        if self.warm_steps is not None:
+            if not _is_positive_int(self.warm_steps):
+                raise ValueError(f"warm_steps must be a positive integer or None, got {self.warm_steps!r}")
+            if not isinstance(self.method, MBD | MPPI | CEM):
+                raise TypeError(
+                    f"warm_steps needs an MBD, EBMBD, MPPI or CEM method, got {type(self.method).__name__}; "
+                    "pass warm_steps=None for cold replans"
+                )
+            if self.warm_steps > self.method.num_steps:
+                raise ValueError(
+                    f"warm_steps must be <= method.num_steps ({self.method.num_steps}), got {self.warm_steps}"
+                )
+        if not (np.isfinite(self.tighten) and self.tighten >= 0):
+            raise ValueError(f"tighten must be a finite number >= 0, got {self.tighten!r}")
+        if self.pad not in ("zeros", "repeat"):
+            raise ValueError(f"pad must be 'zeros' or 'repeat', got {self.pad!r}")
+
+    # -- compiled pieces ------------------------------------------------------
+    def _problem(self, params):
+        p = self.task.problem(params)
+        return Tightened(p, self.tighten) if self.tighten > 0 else p
+
+    def _solver(self, which: str) -> Callable:
+        task_key = getattr(self.task, "cache_key", None) or ("id", id(self.task))
+        method = (self.initial_method or self.method) if which == "first" else self.method
+        key = (type(self.task), task_key, which, method, self.warm_steps, self.tighten)
+        hit = _COMPILED.get(key)
+        if hit is not None and (task_key[0] != "id" or hit[0] is self.task):
+            return hit[1]
+        fn = self._make(which)
+        _COMPILED[key] = (self.task, fn)
+        return fn
+
+    def _make(self, which: str) -> Callable:
+        task = self
+        if which == "first":
+            method = self.initial_method or self.method
+
+            def go(params, plan, key):
+                return _run_reverse_process(task._problem(params), method, key)
+
+        elif which == "warm":
+            base, steps = self.method, self.warm_steps
+
+            def go(params, plan, key):
+                return _run_reverse_process(task._problem(params), warm_start(base, plan, steps), key)
+
+        elif which == "cold":
+            method = self.method
+
+            def go(params, plan, key):
+                return _run_reverse_process(task._problem(params), method, key)
+
+        else:  # "check": the model margin and cost of one plan from the measured state
+
+            def go(params, plan, key):
+                ev = task._problem(params).evaluate(plan[None])
+                return {"margin": aggregate_margin(ev.constraints)[0], "cost": ev.cost[0]}
+
+        return jax.jit(go)
+
+    def _solve(self, which, params, plan, key):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(self._solver(which)(params, jnp.asarray(plan), key))
+        wall = time.perf_counter() - t0
+        keep = ("decision", "feasible", "margin", "cost")
+        res = {k: np.asarray(out[k]) for k in keep if k in out}
+        if "history" in out:
+            res["offset0"] = float(np.asarray(out["history"]["offset"])[0])
+        return res, wall
+
+    def _evaluations(self, which: str) -> int:
+        if which == "first":
+            m = self.initial_method or self.method
+            return m.num_samples * m.num_steps
+        if which == "warm":
+            return self.method.num_samples * int(self.warm_steps)
+        return self.method.num_samples * self.method.num_steps
+
+    def compile(self, measurement) -> None:
+        """Compile every piece on ``measurement`` (so the episode's timings exclude compilation)."""
+        params = self.task.params(measurement, 0)
+        plan = np.zeros(self.task.decision_shape, np.float32)
+        key = jax.random.PRNGKey(0)
+        for which in ("first", "check", "cold") + (("warm",) if self.warm_steps else ()):
+            self._solve(which, params, plan, key)
+
+    # -- the loop -------------------------------------------------------------
+    def run(self, plant, steps: int, seed: int = 0, progress: Callable | None = None) -> Episode:
+        """Run one episode of ``steps`` control steps on ``plant``; the first plan is made at rest."""
+        if not _is_positive_int(steps):
+            raise ValueError(f"steps must be a positive integer, got {steps!r}")
+        base_key = jax.random.PRNGKey(int(seed))
+        shape = tuple(self.task.decision_shape)
+        zero = np.zeros(shape, np.float32)
+        params = self.task.params(plant.measure(), 0)
+        first, first_s = self._solve("first", params, zero, jax.random.fold_in(base_key, 0))
+        plan = first["decision"].astype(np.float32)
+        margin = float(first["margin"])
+        offset_c = first.get("offset0", 0.0)
+        index = 0  # row of ``plan`` applied next
+        backup_used = False
+        pending = None  # (plan, activate_at, row, margin, backup_used, offset) in the real-time loop
+        ticks, states, clear = [], [], []
+        replans = backups = unsafe = evaluations = cold_replans = 0
+        replan_wall = 0.0
+        replan_kind = "warm" if self.warm_steps else "cold"
+        dt = float(plant.dt)
+        t_loop = time.perf_counter()
+        for t in range(steps):
+            status, solve_s = "follow", 0.0
+            if pending is not None and t >= pending[1]:
+                plan, _, index, margin, backup_used, offset_c = pending
+                pending = None
+            if not self.open_loop and t > 0 and t % self.replan_every == 0 and pending is None:
+                params = self.task.params(plant.measure(), t)
+                shifted = shift_plan(plan, index, self.pad)
+                # warm only from a plan that was feasible; otherwise a cold solve (recovery)
+                kind = replan_kind if margin >= 0 else "cold"
+                new, solve_s = self._solve(kind, params, shifted, jax.random.fold_in(base_key, t))
+                replans += 1
+                cold_replans += int(kind == "cold")
+                evaluations += self._evaluations(kind)
+                replan_wall += solve_s
+                new_plan, new_margin, new_off = new["decision"].astype(np.float32), float(new["margin"]), 0.0
+                new_off = new.get("offset0", 0.0)
+                use_backup = False
+                if self.shield and not (bool(new["feasible"]) and new_margin >= 0):
+                    chk, _ = self._solve("check", params, shifted, base_key)
+                    old_margin = float(chk["margin"])
+                    if old_margin >= 0 or old_margin > new_margin:
+                        use_backup = True
+                        new_plan, new_margin = shifted, old_margin
+                    status = "backup" if old_margin >= 0 else "unsafe"
+                    backups += int(use_backup and old_margin >= 0)
+                    unsafe += int(old_margin < 0 and new_margin < 0)
+                else:
+                    status = "plan"
+                delay = math.ceil(solve_s / dt) if self.realtime else 0
+                if delay == 0:
+                    plan, index, margin, backup_used, offset_c = new_plan, 0, new_margin, use_backup, new_off
+                else:
+                    # the new plan was made for the state at t; apply it from row ``delay`` at t + delay
+                    pending = (new_plan, t + delay, min(delay, shape[0]), new_margin, use_backup, new_off)
+            state = np.asarray(plant.state(), np.float64)
+            c = float(plant.clearance())
+            row = plan[index] if index < shape[0] else np.zeros(shape[1:], np.float32)
+            index += 1
+            action = np.asarray(self.task.action(row), np.float64)
+            ticks.append(
+                Tick(
+                    t=t,
+                    state=state.tolist(),
+                    action=action.tolist(),
+                    clearance=c,
+                    offset=float(offset_c),
+                    solve_s=float(solve_s),
+                    backup_used=bool(backup_used),
+                    status=status,
+                    margin=float(margin),
+                )
+            )
+            states.append(state)
+            clear.append(c)
+            plant.step(action)
+            if progress is not None:
+                progress(t)
+        loop_wall = time.perf_counter() - t_loop
+        states.append(np.asarray(plant.state(), np.float64))
+        clear.append(float(plant.clearance()))
+        return Episode(
+            ticks=ticks,
+            states=np.asarray(states),
+            clearance=np.asarray(clear),
+            replans=replans,
+            cold_replans=cold_replans,
+            backups=backups,
+            unsafe=unsafe,
+            evaluations=evaluations,
+            first_evaluations=self._evaluations("first"),
+            first_solve_s=first_s,
+            loop_wall_s=loop_wall,
+            simulated_s=steps * dt,
+            replan_wall_s=replan_wall,
+            first_feasible=bool(first["feasible"]),
+        )
+
+
+def tick_dicts(episode: Episode) -> list[dict]:
+    """The tick log as plain dicts (JSON-ready)."""
+    return [dataclasses.asdict(t) for t in episode.ticks]
+
+
+__all__ = ["Controller", "Episode", "Tick", "WarmStart", "warm_start", "shift_plan", "tick_dicts"]
