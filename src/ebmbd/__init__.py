@@ -10,6 +10,7 @@ from ebmbd.methods.nlp import DirectNLP, solve_direct
 from ebmbd.problems import Evaluation, Problem, TrajectoryProblem
 from ebmbd.result import History, SolveResult
 from ebmbd.solver import solve, solve_batch
+from ebmbd import mpc  # noqa: E402
 
 __version__ = "0.1.0"
 
@@ -36,4 +37,5 @@ __all__ = [
     "solve",
     "solve_batch",
     "noise",
+    "mpc",
 ]

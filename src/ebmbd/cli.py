@@ -120,6 +120,12 @@ def _solve(args) -> int:
     return 0
 
 
+def _mpc(args) -> int:
+    from ebmbd.experiments.mpc import run_one
+
+    return run_one(args)
+
+
 def _list(args) -> int:
     from ebmbd.envs import ENVIRONMENTS
     from ebmbd.methods import REGISTRY
@@ -169,6 +175,12 @@ def build_parser() -> argparse.ArgumentParser:
         ep = rsub.add_parser(name, help=(mod.__doc__ or "").strip().splitlines()[0])
         mod.add_arguments(ep)
         ep.set_defaults(func=mod.main)
+
+    m = sub.add_parser("mpc", help="one closed-loop episode: a planner as a receding-horizon controller")
+    from ebmbd.experiments.mpc import add_episode_arguments
+
+    add_episode_arguments(m)
+    m.set_defaults(func=_mpc)
 
     ls = sub.add_parser("list", help="list methods, environments and reproductions")
     ls.set_defaults(func=_list)

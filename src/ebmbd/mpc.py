@@ -313,6 +313,8 @@ class Controller:
 
     def _solver(self, which: str) -> Callable:
         task_key = getattr(self.task, "cache_key", None) or ("id", id(self.task))
+        if which == "first" and self.initial_method in (None, self.method):
+            which = "cold"  # the same computation
         method = (self.initial_method or self.method) if which == "first" else self.method
         key = (type(self.task), task_key, which, method, self.warm_steps, self.tighten)
         hit = _COMPILED.get(key)
@@ -373,7 +375,7 @@ class Controller:
         params = self.task.params(measurement, 0)
         plan = np.zeros(self.task.decision_shape, np.float32)
         key = jax.random.PRNGKey(0)
-        for which in ("first", "check", "cold") + (("warm",) if self.warm_steps else ()):
+        for which in ("first", "check") + (("warm",) if self.warm_steps and not self.open_loop else ()):
             self._solve(which, params, plan, key)
 
     # -- the loop -------------------------------------------------------------

@@ -9,4 +9,5 @@ REPRODUCERS: dict[str, str] = {
     "table2": "ebmbd.experiments.table2",
     "comparison": "ebmbd.experiments.comparison",
     "figures": "ebmbd.experiments.figures",
+    "mpc": "ebmbd.experiments.mpc",
 }

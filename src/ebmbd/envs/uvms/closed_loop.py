@@ -1,0 +1,304 @@
+"""The UVMS task in closed loop: a problem factory from the measured state, and a disturbed plant.
+
+* :class:`Task` (for :class:`ebmbd.mpc.Controller`): ``params(measurement, t)`` turns a
+  measured (qpos, qvel) into the model's full physics state s₀ (float32 array);
+  ``problem(params)`` is the task's planning problem (same J, g and success as
+  ``ebmbd.envs.uvms``) rolled out from s₀ instead of the rest state x₀, through one
+  ``jax.pure_callback`` that takes s₀ as an argument, so one compilation serves every
+  replan. With ``margin`` δ > 0 the constraint is tightened along the plan:
+  g_k(x_j) - δ_j >= 0 with δ_j = δ · min(1, j / ``margin_ramp``) (δ₀ = 0: the
+  measured state cannot be changed).
+* :class:`Plant`: the same MuJoCo model with what the planner does not know: a water
+  current through MuJoCo's fluid model (``opt.wind``, the velocity of the medium: a
+  constant horizontal velocity of ``current`` m/s in a seeded heading plus slow
+  sinusoidal gusts), a per-thruster gain error drawn uniformly in ±``gain_error``
+  (``actuator_gear``), and Gaussian sensor noise on the measured qpos and qvel.
+  ``clearance()`` is the true g of the plant's state (every robot part against every
+  box wall, ``task.clearance``); ``success()`` the task's success at the last state.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import threading
+import weakref
+from dataclasses import dataclass, field, replace
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import rollout as mj_rollout
+
+from ebmbd.envs import uvms
+from ebmbd.envs.uvms import task as uvms_task
+from ebmbd.problems import Evaluation
+
+_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+
+def _close(pool) -> None:
+    with contextlib.suppress(Exception):
+        pool.close()
+
+
+class StateRollout:
+    """Batch rollouts of ``model`` from a given full physics state (native ``mujoco.rollout``)."""
+
+    def __init__(self, model: mujoco.MjModel, nthread: int | None = None):
+        self.model = model
+        self.nthread = nthread or os.cpu_count() or 1
+        self._datas = [mujoco.MjData(model) for _ in range(self.nthread)]
+        self._pool = mj_rollout.Rollout(nthread=self.nthread)
+        weakref.finalize(self, _close, self._pool)
+        self._lock = threading.Lock()
+        self.state_size = mujoco.mj_stateSize(model, _SPEC)
+
+    def state_of(self, qpos, qvel) -> np.ndarray:
+        """The full physics state (state_size,) of configuration ``qpos`` and velocity ``qvel``."""
+        data = mujoco.MjData(self.model)
+        data.qpos[:] = qpos
+        data.qvel[:] = qvel
+        mujoco.mj_forward(self.model, data)
+        s = np.zeros(self.state_size)
+        mujoco.mj_getState(self.model, data, s, _SPEC)
+        return s
+
+    def host(self, state0: np.ndarray, controls: np.ndarray, with_qpos: bool):
+        """sensordata (B, H+1, ns) and qpos (B, H+1, nq) of x_0..x_H from ``state0`` (state_size,)."""
+        m = self.model
+        controls = np.asarray(controls, np.float64)
+        b, h, _ = controls.shape
+        ctrl = np.zeros((b, h + 1, m.nu))
+        ctrl[:, :h] = controls
+        init = np.asarray(state0, np.float64).reshape(1, -1)
+        state = np.empty((b, h + 1, self.state_size))
+        sens = np.empty((b, h + 1, m.nsensordata))
+        with self._lock:
+            self._pool.rollout(
+                m,
+                self._datas,
+                init,
+                ctrl,
+                state=state,
+                sensordata=sens,
+                chunk_size=max(1, b // (4 * self.nthread)),
+            )
+        if not with_qpos:
+            return (sens,)
+        qpos = np.empty((b, h + 1, m.nq))
+        qpos[:, 0] = init[0, 1 : 1 + m.nq]
+        qpos[:, 1:] = state[:, :h, 1 : 1 + m.nq]
+        return sens, qpos
+
+
+@dataclass(frozen=True, eq=False)
+class _Bound:
+    """A backend (``sensordata``/``rollout``) rolling out from the traced state ``state0``."""
+
+    rollout_host: StateRollout
+    state0: object
+
+    def _call(self, controls, with_qpos: bool):
+        m = self.rollout_host.model
+        lead, h = controls.shape[:-2], controls.shape[-2]
+        dt = controls.dtype
+        widths = (m.nsensordata, m.nq) if with_qpos else (m.nsensordata,)
+        shapes = tuple(jax.ShapeDtypeStruct((*lead, h + 1, w), dt) for w in widths)
+
+        def host(s0, u):
+            u = np.asarray(u)
+            out = self.rollout_host.host(np.asarray(s0), u.reshape(-1, h, m.nu), with_qpos)
+            lead_shape = u.shape[:-2]
+            pairs = zip(out, widths, strict=True)
+            return tuple(a.reshape(*lead_shape, h + 1, w).astype(dt) for a, w in pairs)
+
+        return jax.pure_callback(host, shapes, self.state0, controls, vmap_method="sequential")
+
+    def sensordata(self, controls):
+        return self._call(controls, False)[0]
+
+    def rollout(self, controls):
+        return self._call(controls, True)
+
+
+@dataclass(frozen=True, eq=False)
+class ClosedLoopProblem:
+    """The UVMS problem from state ``state0``, with the tightened constraint (see the module doc).
+
+    ``evaluate(decisions (N, H, 11))`` -> J (N,), g (N, 4); ``outputs`` as ``UVMSProblem``'s.
+    """
+
+    base: uvms.UVMSProblem
+    backend: _Bound
+    margin: float = 0.0
+    margin_ramp: int = 1
+
+    @property
+    def decision_shape(self):
+        return self.base.decision_shape
+
+    def actions(self, decision):
+        return self.base.actions(decision)
+
+    def evaluate(self, decisions) -> Evaluation:
+        base = self.base
+        u = base.actions(decisions)
+        sens = self.backend.sensordata(u)
+        cost = uvms_task.trajectory_cost(sens, u, base.geometry, base.control_weights)
+        clear = uvms_task.clearance(sens, base.geometry)  # (N, H+1, 4)
+        if self.margin > 0:
+            j = jnp.arange(clear.shape[-2], dtype=clear.dtype)
+            clear = clear - (self.margin * jnp.minimum(1.0, j / self.margin_ramp))[:, None]
+        return Evaluation(cost, jnp.min(clear, axis=-2))
+
+    def outputs(self, decision):
+        return replace(self.base, backend=self.backend).outputs(decision)
+
+
+@dataclass(eq=False)
+class Task:
+    """The UVMS problem factory for :class:`ebmbd.mpc.Controller` (see the module doc).
+
+    Args:
+        horizon: H, control steps of every plan.
+        margin, margin_ramp: the constraint tightening δ (m) and its ramp (steps).
+        nthread: rollout threads.
+    """
+
+    horizon: int = 100
+    margin: float = 0.0
+    margin_ramp: int = 1
+    nthread: int | None = None
+    base: uvms.UVMSProblem = field(init=False)
+    rollout: StateRollout = field(init=False)
+
+    def __post_init__(self):
+        if not (np.isfinite(self.margin) and self.margin >= 0):
+            raise ValueError(f"margin must be a finite number >= 0 (metres), got {self.margin!r}")
+        ramp = self.margin_ramp
+        if isinstance(ramp, bool) or not isinstance(ramp, int) or ramp < 1:
+            raise ValueError(f"margin_ramp must be a positive integer, got {self.margin_ramp!r}")
+        self.base = uvms.problem(horizon=self.horizon, nthread=1)
+        self.rollout = StateRollout(self.base.info["model"], self.nthread)
+
+    @property
+    def decision_shape(self):
+        return self.base.decision_shape
+
+    @property
+    def cache_key(self):
+        return ("uvms", self.horizon, self.margin, self.margin_ramp, id(self.rollout))
+
+    def params(self, measurement, t):
+        qpos, qvel = measurement
+        return {"state0": self.rollout.state_of(qpos, qvel).astype(np.float32)}
+
+    def problem(self, params) -> ClosedLoopProblem:
+        backend = _Bound(self.rollout, params["state0"])
+        return ClosedLoopProblem(self.base, backend, self.margin, self.margin_ramp)
+
+    def action(self, row) -> np.ndarray:
+        b = self.base
+        return np.clip(np.asarray(row, np.float64) / b.action_scale, b.ctrl_low, b.ctrl_high)
+
+
+_CHECKS: list = []
+
+
+def _checks():
+    """Jitted (true clearance, wrist inside) of one sensordata row (1, ns), compiled once per process."""
+    if not _CHECKS:
+        geo = uvms_task.task_geometry(uvms.load_model())  # the obstacle does not depend on the plant's errors
+        _CHECKS.append(jax.jit(lambda s: jnp.min(uvms_task.clearance(s[None], geo))))
+        _CHECKS.append(jax.jit(lambda s: uvms_task.wrist_inside(s[None], geo)[0, 0]))
+    return _CHECKS[0], _CHECKS[1]
+
+
+class Plant:
+    """The UVMS in a current, with thrust gain errors and sensor noise (see the module doc).
+
+    Args:
+        current: speed of the constant current, m/s, in a seeded horizontal heading.
+        gust: amplitude of the gusts as a fraction of ``current`` (per axis, sinusoids
+            with seeded periods in [2, 5] s and phases).
+        gain_error: thruster gains drawn uniformly in [1 - e, 1 + e].
+        qpos_noise: std of the measured position (m), orientation (rad) and joints (rad).
+        qvel_noise: std of the measured velocities (m/s, rad/s).
+        seed: seeds the heading, gusts, gains and noise.
+    """
+
+    def __init__(
+        self,
+        current: float = 0.1,
+        gust: float = 0.3,
+        gain_error: float = 0.1,
+        qpos_noise: float = 0.002,
+        qvel_noise: float = 0.01,
+        seed: int = 0,
+    ):
+        for nm, v in (("current", current), ("gust", gust), ("gain_error", gain_error)):
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"{nm} must be a finite number >= 0, got {v!r}")
+        if gain_error >= 1:
+            raise ValueError(f"gain_error must be < 1 (a fraction), got {gain_error}")
+        rng = np.random.default_rng(int(seed) + 1_000_003)
+        self.model = uvms.load_model()
+        self.dt = float(self.model.opt.timestep)
+        heading = rng.uniform(0, 2 * np.pi)
+        self.current = current * np.array([np.cos(heading), np.sin(heading), 0.0])
+        self.gust_amp = gust * current * rng.uniform(-1, 1, 3) * np.array([1.0, 1.0, 0.5])
+        self.gust_period = rng.uniform(2.0, 5.0, 3)
+        self.gust_phase = rng.uniform(0, 2 * np.pi, 3)
+        self.gains = rng.uniform(1 - gain_error, 1 + gain_error, uvms.NUM_THRUSTERS)
+        self.model.actuator_gear[: uvms.NUM_THRUSTERS, 2] *= self.gains
+        self.qpos_noise, self.qvel_noise = float(qpos_noise), float(qvel_noise)
+        self.noise = np.random.default_rng(int(seed) + 2_000_003)
+        self.data = mujoco.MjData(self.model)
+        self.data.qpos[:] = uvms.initial_qpos(self.model)
+        self._set_wind()
+        mujoco.mj_forward(self.model, self.data)
+        self._clear, self._inside = _checks()
+
+    def wind(self, t: float) -> np.ndarray:
+        """The current's velocity (3,) at time ``t`` s."""
+        return self.current + self.gust_amp * np.sin(2 * np.pi * t / self.gust_period + self.gust_phase)
+
+    def _set_wind(self):
+        self.model.opt.wind[:] = self.wind(self.data.time)
+
+    def measure(self):
+        """(qpos, qvel) with sensor noise; the orientation perturbed by a small random rotation."""
+        q = self.data.qpos.copy()
+        n = self.noise
+        q[:3] += self.qpos_noise * n.standard_normal(3)
+        rot = self.qpos_noise * n.standard_normal(3)
+        angle = float(np.linalg.norm(rot))
+        dq = np.array([1.0, 0.0, 0.0, 0.0])
+        if angle > 0:
+            mujoco.mju_axisAngle2Quat(dq, rot / angle, angle)
+        quat = np.zeros(4)
+        mujoco.mju_mulQuat(quat, q[3:7], dq)
+        q[3:7] = quat / np.linalg.norm(quat)
+        q[7:] += self.qpos_noise * n.standard_normal(q.size - 7)
+        v = self.data.qvel.copy() + self.qvel_noise * n.standard_normal(self.model.nv)
+        return q, v
+
+    def state(self) -> np.ndarray:
+        return self.data.qpos.copy()
+
+    def clearance(self) -> float:
+        return float(self._clear(jnp.asarray(self.data.sensordata[None], jnp.float32)))
+
+    def wrist_inside(self) -> bool:
+        return bool(self._inside(jnp.asarray(self.data.sensordata[None], jnp.float32)))
+
+    def step(self, action) -> None:
+        self.data.ctrl[:] = action
+        self._set_wind()
+        mujoco.mj_step(self.model, self.data)
+        mujoco.mj_forward(self.model, self.data)  # sensors of the new state
+
+
+__all__ = ["Task", "Plant", "ClosedLoopProblem", "StateRollout"]

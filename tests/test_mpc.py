@@ -1,0 +1,158 @@
+"""ebmbd.mpc: warm starts, the shield, the tick log, and a resumable ``reproduce mpc``."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import ClassVar
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import ebmbd
+from ebmbd.envs import moving2d
+from ebmbd.methods.base import Method
+from ebmbd.mpc import Controller, WarmStart, shift_plan, warm_start
+
+HORIZON, STEPS, TOL = 20, 60, 0.5
+
+
+def _episode(seed, controller, drift=0.02):
+    sc = moving2d.scene(seed, num_moving=2)
+    controller.task = moving2d.Task(sc, horizon=HORIZON, margin=0.1, margin_ramp=5)
+    plant = moving2d.Plant(sc, drift=moving2d.random_drift(seed, drift), drift_noise=0.005, seed=seed)
+    ep = controller.run(plant, STEPS, seed=seed)
+    reached = np.linalg.norm(ep.states[-1] - sc.target) <= TOL
+    return ep, bool(reached and not ep.collided)
+
+
+def test_shift_plan_pads():
+    plan = np.arange(8.0).reshape(4, 2)
+    np.testing.assert_array_equal(shift_plan(plan, 1), [[2, 3], [4, 5], [6, 7], [0, 0]])
+    np.testing.assert_array_equal(shift_plan(plan, 2, "repeat")[-2:], [[6, 7], [6, 7]])
+    np.testing.assert_array_equal(shift_plan(plan, 9), np.zeros((4, 2)))
+
+
+def test_warm_start_runs_the_tail_of_the_schedule():
+    eb = ebmbd.EBMBD(num_samples=8, num_steps=20)
+    ws = warm_start(eb, jnp.ones((3, 2)), 5)
+    assert ws.num_steps == 5 and ws.start_step == 15
+    # the offset in force at the warm start's first step is the base's at step 15
+    state = ws.init((3, 2), ebmbd.noise.jax.random.PRNGKey(0))
+    assert float(ws.relaxation(state, 0)[0]) == pytest.approx(float(eb.relaxation(state, 15)[0]))
+    # the iterate is the plan at noise level s = S - k0: samples are centred on the plan
+    ab = eb.schedule.alpha_bars[eb.num_steps - 15]
+    np.testing.assert_allclose(state.x, np.sqrt(ab) * np.ones((3, 2)), rtol=1e-6)
+    with pytest.raises(ValueError, match="warm_steps"):
+        warm_start(eb, jnp.ones((3, 2)), 21)
+    with pytest.raises(TypeError, match="WarmStart supports"):
+        WarmStart(base=ebmbd.ProjectedMBD(num_samples=4, num_steps=4), plan=jnp.ones((3, 2)))
+
+
+def test_warm_start_is_cheaper_than_cold_at_equal_or_better_success():
+    """Closed loop on the moving-obstacle 2D task with a drift: warm replans cost fewer sample
+    evaluations (steps x samples) than cold ones and succeed at least as often."""
+    eb = ebmbd.EBMBD(num_samples=64, num_steps=40, temperature=0.01)
+    seeds = range(3)
+    results = {}
+    for name, warm in (("warm", 6), ("cold", None)):
+        ctl = Controller(moving2d.Task(moving2d.scene(0, num_moving=2), horizon=HORIZON), eb, replan_every=3)
+        ctl.warm_steps = warm
+        runs = [_episode(s, ctl) for s in seeds]
+        results[name] = (sum(ep.evaluations for ep, _ in runs), sum(ok for _, ok in runs))
+    assert results["warm"][0] < results["cold"][0] / 4
+    assert results["warm"][1] >= results["cold"][1]
+    assert results["warm"][1] >= 2  # and the case is solvable at all
+
+
+@dataclass(frozen=True)
+class _Crash(Method):
+    """A planner whose every plan drives straight at +x (into the circle right of the start)."""
+
+    name: ClassVar[str] = "crash"
+
+    def init(self, shape, key):
+        return jnp.zeros(shape).at[:, 0].set(10.0)
+
+    def sample(self, state, k, key, shape):
+        return jnp.broadcast_to(state, (self.num_samples, *shape))
+
+    def update(self, state, k, samples, evaluation, problem):
+        return state
+
+    def iterate(self, state):
+        return state
+
+
+def test_backup_is_used_when_a_replan_is_infeasible_and_the_state_stays_feasible():
+    sc = moving2d.scene(0, num_moving=2)
+    task = moving2d.Task(sc, horizon=HORIZON)
+    first = ebmbd.EBMBD(num_samples=128, num_steps=60, temperature=0.01)
+    ctl = Controller(task, _Crash(num_samples=4, num_steps=2), replan_every=4, initial_method=first)
+    ep = ctl.run(moving2d.Plant(sc), 24, seed=0)
+    assert ep.first_feasible
+    assert ep.replans == 5 and ep.backups == 5 and ep.unsafe == 0
+    replan_ticks = [t for t in ep.ticks if t.t > 0 and t.t % 4 == 0]
+    assert all(t.status == "backup" and t.backup_used for t in replan_ticks)
+    assert ep.min_clearance >= 0  # the executed states stay feasible
+    # without the shield the crash plan is executed and collides
+    ctl_open = Controller(task, _Crash(num_samples=4, num_steps=2), replan_every=4, initial_method=first)
+    ctl_open.shield = False
+    assert ctl_open.run(moving2d.Plant(sc), 24, seed=0).collided
+
+
+def test_controller_rejects_bad_arguments():
+    task = moving2d.Task(moving2d.scene(0), horizon=5)
+    eb = ebmbd.EBMBD(num_samples=4, num_steps=4)
+    with pytest.raises(ValueError, match="replan_every"):
+        Controller(task, eb, replan_every=0)
+    with pytest.raises(ValueError, match="warm_steps"):
+        Controller(task, eb, warm_steps=5)
+    with pytest.raises(TypeError, match="warm_steps"):
+        Controller(task, ebmbd.ProjectedMBD(num_samples=4, num_steps=4), warm_steps=2)
+
+
+def _cli(*args):
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1] / "src"))
+    return [sys.executable, "-m", "ebmbd.cli", "reproduce", "mpc", *args], env
+
+
+SMALL = ["--task", "2d", "--seeds", "3", "--methods", "eb-mbd", "--samples", "32", "--steps", "20"]
+SMALL += ["--warm-steps", "4", "--horizon", "15", "--episode-steps", "30", "--replan-every", "5"]
+
+
+def test_killed_reproduce_mpc_resumes_with_identical_records(tmp_path):
+    killed, fresh = tmp_path / "killed", tmp_path / "fresh"
+    cmd, env = _cli("--out", str(killed), *SMALL)
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    records = killed / "records"
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        if records.is_dir() and any(records.glob("*.json")):
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done = sorted(p.name for p in records.glob("*.json"))
+    assert 1 <= len(done) < 3, done
+    cmd, env = _cli("--out", str(killed), "--resume", *SMALL)
+    subprocess.run(cmd, env=env, check=True, capture_output=True)
+    cmd, env = _cli("--out", str(fresh), *SMALL)
+    subprocess.run(cmd, env=env, check=True, capture_output=True)
+    a = sorted((killed / "records").glob("*.json"))
+    b = sorted((fresh / "records").glob("*.json"))
+    assert [p.name for p in a] == [p.name for p in b] and len(a) == 3
+    for pa, pb in zip(a, b, strict=True):
+        assert pa.read_bytes() == pb.read_bytes(), pa.name
+    summary = json.loads((killed / "summary.json").read_text())
+    assert summary["methods"]["eb-mbd"]["episodes"] == 3
+    rec = json.loads(a[0].read_text())
+    assert {"qpos", "success", "collided", "min_clearance"} <= set(rec)
+    assert len(rec["qpos"]) == 31
