@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 import ebmbd
+from ebmbd.diffusion import step_alpha_bar
 from ebmbd.envs import moving2d
 from ebmbd.methods.base import Method
 from ebmbd.mpc import Controller, WarmStart, shift_plan, warm_start
@@ -47,13 +48,16 @@ def test_warm_start_runs_the_tail_of_the_schedule():
     # the offset in force at the warm start's first step is the base's at step 15
     state = ws.init((3, 2), ebmbd.noise.jax.random.PRNGKey(0))
     assert float(ws.relaxation(state, 0)[0]) == pytest.approx(float(eb.relaxation(state, 15)[0]))
-    # the iterate is the plan at noise level s = S - k0: samples are centred on the plan
-    ab = eb.schedule.alpha_bars[eb.num_steps - 15]
+    # the iterate is scaled so that the first samples are centred on the plan
+    ab = step_alpha_bar(eb.schedule, 15)
     np.testing.assert_allclose(state.x, np.sqrt(ab) * np.ones((3, 2)), rtol=1e-6)
+    # spread steps: from progress 0.5 to the last step
+    spread = warm_start(eb, jnp.ones((3, 2)), 4, warm_from=0.5)
+    assert spread.steps.tolist() == [10, 13, 16, 19]
     with pytest.raises(ValueError, match="warm_steps"):
         warm_start(eb, jnp.ones((3, 2)), 21)
     with pytest.raises(TypeError, match="WarmStart supports"):
-        WarmStart(base=ebmbd.ProjectedMBD(num_samples=4, num_steps=4), plan=jnp.ones((3, 2)))
+        WarmStart(base=_Crash(num_samples=4, num_steps=4), plan=jnp.ones((3, 2)))
 
 
 def test_warm_start_is_cheaper_than_cold_at_equal_or_better_success():
@@ -116,7 +120,7 @@ def test_controller_rejects_bad_arguments():
     with pytest.raises(ValueError, match="warm_steps"):
         Controller(task, eb, warm_steps=5)
     with pytest.raises(TypeError, match="warm_steps"):
-        Controller(task, ebmbd.ProjectedMBD(num_samples=4, num_steps=4), warm_steps=2)
+        Controller(task, _Crash(num_samples=4, num_steps=4), warm_steps=2)
 
 
 def _cli(*args):

@@ -9,19 +9,20 @@ state) and a method, and replans every ``replan_every`` control steps:
   ``jax.jit`` (``params`` may be tracers), so one compilation serves every replan;
   ``task.action(decision_row)`` maps one row y_t of a plan to the physical action u_t.
 * **Warm start.** The plan being executed is shifted by the steps elapsed since it
-  was made (the tail padded with zeros, the hold action of the tasks here, or by
-  repeating the last row). For the MBD family (MBD, EB-MBD) the reverse process
-  starts at reverse step k₀ = S - ``warm_steps`` instead of k = 0: the iterate is
-  x_s = √ᾱ_s · y_shift (s = S - k₀; the mean of the forward-noised plan, see
-  :class:`WarmStart`), and only the last ``warm_steps`` steps of the schedule run,
-  with their small sampling noise σ_s and, for EB-MBD, their small offsets c_s (the
-  annealing of DIAL-MPC run from a partial noise level). MPPI starts its mean at the
-  shifted plan with the late, small sampling std; CEM starts its mean there. A warm
-  start needs a plan worth keeping: while the executed plan is not feasible from the
-  last measurement (say the first plan failed), replans are cold solves instead.
+  was made (the tail padded by repeating its last row, or with zeros). The reverse
+  process then starts from a partial noise level instead of pure noise: it runs
+  ``warm_steps`` of the method's S reverse steps, spread from progress ``warm_from``
+  (reverse step k₀ = round(warm_from (S-1))) to the last, with the first samples
+  drawn around the shifted plan (:class:`WarmStart`). So the sampling noise σ_s and,
+  for EB-MBD, the barrier offset c_s anneal from their values at k₀ down to the last
+  ones, as DIAL-MPC anneals; a replan costs ``warm_steps``/S of a cold solve. MPPI
+  starts its mean at the shifted plan with its std at those steps; CEM its mean. A
+  warm start needs a plan worth keeping: while the executed plan is not feasible from
+  the last measurement (say the first plan failed), replans are cold solves instead.
 * **Shield.** A new plan replaces the executed one only if it is feasible from the
   measured state (g >= 0 for the model); otherwise the executed plan's remainder
-  (the backup, the last plan that was feasible from a measured state) is rechecked
+  (the backup, the last plan that was feasible from a measured state, followed by the
+  zero action, which holds the tasks here still) is rechecked
   from the new measurement and kept (``backup_used``); if neither is feasible the
   one with the larger margin is executed and the tick's status says ``unsafe``.
 * **Tick log.** One :class:`Tick` per control step: state, action, min clearance of
@@ -54,6 +55,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ebmbd.barriers import aggregate_margin
+from ebmbd.diffusion import step_alpha_bar
 from ebmbd.methods.base import Method
 from ebmbd.methods.cem import CEM
 from ebmbd.methods.mbd import MBD
@@ -61,27 +63,40 @@ from ebmbd.methods.mppi import MPPI
 from ebmbd.solver import run as _run_reverse_process
 
 
+def _is_int(v) -> bool:
+    return not isinstance(v, bool) and isinstance(v, int | np.integer)
+
+
 @dataclass(frozen=True, eq=False)
 class WarmStart(Method):
-    """A method started from a given plan at reverse step k₀ = base.num_steps - num_steps.
+    """A method restarted from a given plan, running ``num_steps`` of the base's reverse steps.
 
-    It runs the hooks of ``base`` at steps k₀..S-1 only (S = ``base.num_steps``), so
-    its schedule (ᾱ, σ_s, c_s, μ_s, MPPI's std) is the tail of the base method's.
+    With S = ``base.num_steps`` and k₀ = ``start_step``, the warm start runs the base's
+    hooks at the m = ``num_steps`` reverse steps k_j = round(k₀ + j (S-1-k₀)/(m-1)),
+    j = 0..m-1, evenly spread from k₀ to the last step S-1 (consecutive when
+    m = S - k₀). So it anneals over the tail of the base's schedule (ᾱ, σ_s, c_s, μ_s,
+    MPPI's std) from the noise level of step k₀ down to the last, like DIAL-MPC's
+    annealing, in fewer steps; skipping steps is the DDIM-style use of the same schedule.
 
-    * MBD family: x_s = √ᾱ_s · ``plan`` (+ √(1 - ᾱ_s) ε with ``renoise``), s = S - k₀,
-      the DDPM forward process at noise level s applied to the plan (without ε, its
-      mean). The barrier state is the base's initial one.
-    * MPPI: mean = ``plan``; the std is the base's std at iterations k₀..S-1.
+    * MBD family: the iterate starts at x = √ᾱ(k₀) · ``plan`` (ᾱ(k) = ᾱ_{s-1} of step k),
+      so the first samples are drawn around the plan, 𝒳 ~ N(plan, σ²_{k₀} I) (with
+      ``renoise`` the iterate is the forward-noised plan, √ᾱ plan + √(1-ᾱ) ε). After each
+      step the iterate is rescaled by √(ᾱ(k_{j+1}) / ᾱ(k_j)), so that the next samples
+      are again centred on the weighted mean x̄ (the base's consecutive steps do the
+      same up to a factor √α ≈ 1). The barrier state is the base's initial one.
+    * MPPI: mean = ``plan``; the std is the base's std at the steps k_j.
     * CEM: mean = ``plan``, std the base's ``init_std``.
 
     Attributes:
         base: the method, an ``MBD``/``EBMBD``, ``MPPI`` or ``CEM``.
         plan: the warm-start decision, shape ``decision_shape`` (may be a tracer).
+        start_step: k₀ (default: S - num_steps, the last consecutive steps).
         renoise: add the forward-process noise to the iterate (MBD family only).
     """
 
     base: Method | None = None
     plan: Any = None
+    start_step: int | None = None
     renoise: bool = False
 
     name: ClassVar[str] = "warm-start"
@@ -90,23 +105,37 @@ class WarmStart(Method):
         if not isinstance(self.base, MBD | MPPI | CEM):
             raise TypeError("WarmStart supports MBD, EBMBD, MPPI and CEM, got " + type(self.base).__name__)
         super().__post_init__()
-        if self.num_steps > self.base.num_steps:
+        total = self.base.num_steps
+        if self.num_steps > total:
+            raise ValueError(f"warm_steps must be <= the method's num_steps ({total}), got {self.num_steps}")
+        if self.start_step is None:
+            object.__setattr__(self, "start_step", total - self.num_steps)
+        k0 = self.start_step
+        if not (_is_int(k0) and 0 <= k0 <= total - self.num_steps):
             raise ValueError(
-                f"warm_steps must be <= the method's num_steps ({self.base.num_steps}), got {self.num_steps}"
+                f"the warm start's first step k0 must be in [0, {total - self.num_steps}] "
+                f"(num_steps - warm_steps), got {k0!r}; lower warm_from or warm_steps"
             )
 
     @property
-    def start_step(self) -> int:
-        """k₀: the first reverse step run."""
-        return self.base.num_steps - self.num_steps
+    def steps(self) -> np.ndarray:
+        """k_j, the base's reverse steps run, (num_steps,) int."""
+        last = self.base.num_steps - 1
+        if self.num_steps == 1:
+            return np.array([last])
+        return np.round(np.linspace(self.start_step, last, self.num_steps)).astype(np.int32)
+
+    def _k(self, k):
+        return jnp.asarray(self.steps)[k]
+
+    def _alpha_bar(self, k):
+        return step_alpha_bar(self.base.schedule, k)
 
     def init(self, shape, key):
         state = self.base.init(shape, key)
         plan = jnp.asarray(self.plan, jnp.result_type(float))
         if isinstance(self.base, MBD):
-            k0 = self.start_step
-            # ᾱ_s for s = S - k₀: the level x_s has after step k₀ - 1 (ᾱ_S at k₀ = 0)
-            ab = self.base.schedule.alpha_bars[self.base.num_steps - 1 - max(k0 - 1, 0)]
+            ab = self._alpha_bar(int(self.steps[0]))
             x = jnp.sqrt(ab) * plan
             if self.renoise:
                 x = x + jnp.sqrt(1.0 - ab) * jax.random.normal(jax.random.fold_in(key, 1), shape, x.dtype)
@@ -114,23 +143,40 @@ class WarmStart(Method):
         return state._replace(mean=plan.astype(state.mean.dtype))
 
     def sample(self, state, k, key, shape):
-        return self.base.sample(state, k + self.start_step, key, shape)
+        return self.base.sample(state, self._k(k), key, shape)
 
     def update(self, state, k, samples, evaluation, problem):
-        return self.base.update(state, k + self.start_step, samples, evaluation, problem)
+        kk = self._k(k)
+        new = self.base.update(state, kk, samples, evaluation, problem)
+        if isinstance(self.base, MBD):
+            nxt = jnp.asarray(self.steps)[jnp.minimum(k + 1, self.num_steps - 1)]
+            ratio = jnp.where(k + 1 < self.num_steps, self._alpha_bar(nxt) / self._alpha_bar(kk), 1.0)
+            new = new._replace(x=(new.x * jnp.sqrt(ratio)).astype(new.x.dtype))
+        return new
 
     def iterate(self, state):
         return self.base.iterate(state)
 
     def relaxation(self, state, k):
-        return self.base.relaxation(state, k + self.start_step)
+        return self.base.relaxation(state, self._k(k))
 
     def alive(self, state, k, evaluation):
-        return self.base.alive(state, k + self.start_step, evaluation)
+        return self.base.alive(state, self._k(k), evaluation)
 
 
-def warm_start(method: Method, plan, warm_steps: int, renoise: bool = False) -> WarmStart:
-    """``method`` restarted from ``plan`` for its last ``warm_steps`` reverse steps."""
+def warm_start(
+    method: Method, plan, warm_steps: int, warm_from: float | None = None, renoise: bool = False
+) -> WarmStart:
+    """``method`` restarted from ``plan`` for ``warm_steps`` reverse steps.
+
+    ``warm_from`` ∈ [0, 1): the progress of the reverse process at which the warm start
+    begins, k₀ = round(warm_from · (S - 1)); None: the last ``warm_steps`` consecutive steps.
+    """
+    k0 = None
+    if warm_from is not None:
+        if not 0 <= warm_from < 1:
+            raise ValueError(f"warm_from must be in [0, 1), got {warm_from!r}")
+        k0 = min(int(round(warm_from * (method.num_steps - 1))), method.num_steps - int(warm_steps))
     return WarmStart(
         num_samples=method.num_samples,
         num_steps=int(warm_steps),
@@ -139,6 +185,7 @@ def warm_start(method: Method, plan, warm_steps: int, renoise: bool = False) -> 
         noise=method.noise,
         base=method,
         plan=plan,
+        start_step=k0,
         renoise=renoise,
     )
 
@@ -258,11 +305,15 @@ class Controller:
         replan_every: control steps between replans (>= 1).
         warm_steps: reverse steps of a warm replan; None: every replan is a cold solve of
             ``method`` (all its steps, from noise).
+        warm_from: progress of the reverse process at which a warm replan begins, its
+            steps spread evenly from there to the last (:func:`warm_start`); None: the
+            last ``warm_steps`` consecutive steps.
         initial_method: the planner of the first plan, made before the episode (default:
             ``method``, cold).
         shield: check new plans and fall back to the backup (see the module docstring);
             False adopts every new plan.
-        pad: how a shifted plan's tail is filled, ``"zeros"`` or ``"repeat"``.
+        pad: how the warm start's shifted plan is filled, ``"repeat"`` (its last row) or
+            ``"zeros"``; the backup is always filled with zeros (hold).
         realtime: delay each plan by its wall time (see the module docstring).
         open_loop: never replan: execute the first plan blind.
         tighten: δ >= 0, the constraint margin every plan must keep for the model
@@ -277,9 +328,10 @@ class Controller:
     method: Method
     replan_every: int = 1
     warm_steps: int | None = None
+    warm_from: float | None = 0.5
     initial_method: Method | None = None
     shield: bool = True
-    pad: Literal["zeros", "repeat"] = "zeros"
+    pad: Literal["zeros", "repeat"] = "repeat"
     realtime: bool = False
     open_loop: bool = False
     tighten: float = 0.0
@@ -303,6 +355,10 @@ class Controller:
                 )
         if not (np.isfinite(self.tighten) and self.tighten >= 0):
             raise ValueError(f"tighten must be a finite number >= 0, got {self.tighten!r}")
+        if self.warm_from is not None and not (
+            isinstance(self.warm_from, int | float) and 0 <= self.warm_from < 1
+        ):
+            raise ValueError(f"warm_from must be in [0, 1) or None, got {self.warm_from!r}")
         if self.pad not in ("zeros", "repeat"):
             raise ValueError(f"pad must be 'zeros' or 'repeat', got {self.pad!r}")
 
@@ -316,7 +372,7 @@ class Controller:
         if which == "first" and self.initial_method in (None, self.method):
             which = "cold"  # the same computation
         method = (self.initial_method or self.method) if which == "first" else self.method
-        key = (type(self.task), task_key, which, method, self.warm_steps, self.tighten)
+        key = (type(self.task), task_key, which, method, self.warm_steps, self.warm_from, self.tighten)
         hit = _COMPILED.get(key)
         if hit is not None and (task_key[0] != "id" or hit[0] is self.task):
             return hit[1]
@@ -333,10 +389,10 @@ class Controller:
                 return _run_reverse_process(task._problem(params), method, key)
 
         elif which == "warm":
-            base, steps = self.method, self.warm_steps
+            base, steps, start = self.method, self.warm_steps, self.warm_from
 
             def go(params, plan, key):
-                return _run_reverse_process(task._problem(params), warm_start(base, plan, steps), key)
+                return _run_reverse_process(task._problem(params), warm_start(base, plan, steps, start), key)
 
         elif which == "cold":
             method = self.method
@@ -345,9 +401,10 @@ class Controller:
                 return _run_reverse_process(task._problem(params), method, key)
 
         else:  # "check": the model margin and cost of one plan from the measured state
+            rows = self.method.num_samples  # the batch shape of the solves: evaluators compiled for it serve
 
             def go(params, plan, key):
-                ev = task._problem(params).evaluate(plan[None])
+                ev = task._problem(params).evaluate(jnp.broadcast_to(plan, (rows, *plan.shape)))
                 return {"margin": aggregate_margin(ev.constraints)[0], "cost": ev.cost[0]}
 
         return jax.jit(go)
@@ -407,10 +464,11 @@ class Controller:
                 pending = None
             if not self.open_loop and t > 0 and t % self.replan_every == 0 and pending is None:
                 params = self.task.params(plant.measure(), t)
-                shifted = shift_plan(plan, index, self.pad)
+                shifted = shift_plan(plan, index, "zeros")  # the backup: the rest of the plan, then hold
+                guess = shift_plan(plan, index, self.pad)  # the warm start
                 # warm only from a plan that was feasible; otherwise a cold solve (recovery)
                 kind = replan_kind if margin >= 0 else "cold"
-                new, solve_s = self._solve(kind, params, shifted, jax.random.fold_in(base_key, t))
+                new, solve_s = self._solve(kind, params, guess, jax.random.fold_in(base_key, t))
                 replans += 1
                 cold_replans += int(kind == "cold")
                 evaluations += self._evaluations(kind)

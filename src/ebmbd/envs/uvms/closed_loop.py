@@ -2,7 +2,7 @@
 
 * :class:`Task` (for :class:`ebmbd.mpc.Controller`): ``params(measurement, t)`` turns a
   measured (qpos, qvel) into the model's full physics state s₀ (float32 array);
-  ``problem(params)`` is the task's planning problem (same J, g and success as
+  ``problem(params)`` is the task's planning problem (same J and g as
   ``ebmbd.envs.uvms``) rolled out from s₀ instead of the rest state x₀, through one
   ``jax.pure_callback`` that takes s₀ as an argument, so one compilation serves every
   replan. With ``margin`` δ > 0 the constraint is tightened along the plan:
@@ -23,7 +23,7 @@ import contextlib
 import os
 import threading
 import weakref
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import jax
 import jax.numpy as jnp
@@ -94,46 +94,21 @@ class StateRollout:
 
 
 @dataclass(frozen=True, eq=False)
-class _Bound:
-    """A backend (``sensordata``/``rollout``) rolling out from the traced state ``state0``."""
-
-    rollout_host: StateRollout
-    state0: object
-
-    def _call(self, controls, with_qpos: bool):
-        m = self.rollout_host.model
-        lead, h = controls.shape[:-2], controls.shape[-2]
-        dt = controls.dtype
-        widths = (m.nsensordata, m.nq) if with_qpos else (m.nsensordata,)
-        shapes = tuple(jax.ShapeDtypeStruct((*lead, h + 1, w), dt) for w in widths)
-
-        def host(s0, u):
-            u = np.asarray(u)
-            out = self.rollout_host.host(np.asarray(s0), u.reshape(-1, h, m.nu), with_qpos)
-            lead_shape = u.shape[:-2]
-            pairs = zip(out, widths, strict=True)
-            return tuple(a.reshape(*lead_shape, h + 1, w).astype(dt) for a, w in pairs)
-
-        return jax.pure_callback(host, shapes, self.state0, controls, vmap_method="sequential")
-
-    def sensordata(self, controls):
-        return self._call(controls, False)[0]
-
-    def rollout(self, controls):
-        return self._call(controls, True)
-
-
-@dataclass(frozen=True, eq=False)
 class ClosedLoopProblem:
     """The UVMS problem from state ``state0``, with the tightened constraint (see the module doc).
 
-    ``evaluate(decisions (N, H, 11))`` -> J (N,), g (N, 4); ``outputs`` as ``UVMSProblem``'s.
+    ``evaluate(decisions (N, H, 11))`` -> J (N,), g (N, 4). The whole evaluation (the
+    rollouts and the jitted J and g of ``Task.scorer``) runs behind one host callback, so
+    the large program of g is compiled once per batch shape and process and shared by
+    every method and replan, instead of once inside each method's loop. ``outputs``
+    returns the actions only (the controller executes the plan; the plant reports the
+    true states).
     """
 
     base: uvms.UVMSProblem
-    backend: _Bound
-    margin: float = 0.0
-    margin_ramp: int = 1
+    state0: object
+    rollout: StateRollout
+    scorer: object
 
     @property
     def decision_shape(self):
@@ -143,18 +118,22 @@ class ClosedLoopProblem:
         return self.base.actions(decision)
 
     def evaluate(self, decisions) -> Evaluation:
-        base = self.base
-        u = base.actions(decisions)
-        sens = self.backend.sensordata(u)
-        cost = uvms_task.trajectory_cost(sens, u, base.geometry, base.control_weights)
-        clear = uvms_task.clearance(sens, base.geometry)  # (N, H+1, 4)
-        if self.margin > 0:
-            j = jnp.arange(clear.shape[-2], dtype=clear.dtype)
-            clear = clear - (self.margin * jnp.minimum(1.0, j / self.margin_ramp))[:, None]
-        return Evaluation(cost, jnp.min(clear, axis=-2))
+        u = self.base.actions(decisions)
+        n, h, nu = u.shape
+        dt = u.dtype
+        shapes = (jax.ShapeDtypeStruct((n,), dt), jax.ShapeDtypeStruct((n, 4), dt))
+
+        def host(s0, controls):
+            controls = np.asarray(controls)
+            (sens,) = self.rollout.host(np.asarray(s0), controls, False)
+            cost, cons = self.scorer(sens.astype(np.float32), controls.astype(np.float32))
+            return np.asarray(cost, dt), np.asarray(cons, dt)
+
+        cost, cons = jax.pure_callback(host, shapes, self.state0, u, vmap_method="sequential")
+        return Evaluation(cost, cons)
 
     def outputs(self, decision):
-        return replace(self.base, backend=self.backend).outputs(decision)
+        return {"actions": self.base.actions(decision)}
 
 
 @dataclass(eq=False)
@@ -173,6 +152,7 @@ class Task:
     nthread: int | None = None
     base: uvms.UVMSProblem = field(init=False)
     rollout: StateRollout = field(init=False)
+    scorer: object = field(init=False)
 
     def __post_init__(self):
         if not (np.isfinite(self.margin) and self.margin >= 0):
@@ -182,6 +162,18 @@ class Task:
             raise ValueError(f"margin_ramp must be a positive integer, got {self.margin_ramp!r}")
         self.base = uvms.problem(horizon=self.horizon, nthread=1)
         self.rollout = StateRollout(self.base.info["model"], self.nthread)
+        base, margin, ramp = self.base, float(self.margin), int(self.margin_ramp)
+
+        def score(sens, u):
+            """J (N,) and the tightened per-part minima of g (N, 4) of rollouts ``sens`` (N, H+1, ns)."""
+            cost = uvms_task.trajectory_cost(sens, u, base.geometry, base.control_weights)
+            clear = uvms_task.clearance(sens, base.geometry)  # (N, H+1, 4)
+            if margin > 0:
+                j = jnp.arange(clear.shape[-2], dtype=clear.dtype)
+                clear = clear - (margin * jnp.minimum(1.0, j / ramp))[:, None]
+            return cost, jnp.min(clear, axis=-2)
+
+        self.scorer = jax.jit(score)
 
     @property
     def decision_shape(self):
@@ -196,8 +188,7 @@ class Task:
         return {"state0": self.rollout.state_of(qpos, qvel).astype(np.float32)}
 
     def problem(self, params) -> ClosedLoopProblem:
-        backend = _Bound(self.rollout, params["state0"])
-        return ClosedLoopProblem(self.base, backend, self.margin, self.margin_ramp)
+        return ClosedLoopProblem(self.base, params["state0"], self.rollout, self.scorer)
 
     def action(self, row) -> np.ndarray:
         b = self.base
