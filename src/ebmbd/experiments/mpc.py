@@ -182,6 +182,11 @@ def episode(cfg: dict, name: str, seed: int, progress=None) -> tuple[dict, dict,
 
     task, plant = make_task(cfg, seed)
     ctl = controller(cfg, name, task)
+    # compile every piece first (cached per process), on the true state: timings exclude compilation
+    if cfg["task"] == "uvms":
+        ctl.compile((plant.data.qpos.copy(), plant.data.qvel.copy()))
+    else:
+        ctl.compile(plant.state())
     ep = ctl.run(plant, cfg["episode_steps"], seed=seed, progress=progress)
     if cfg["task"] == "uvms":
         reached = plant.wrist_inside()
