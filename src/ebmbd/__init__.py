@@ -11,6 +11,7 @@ from ebmbd.problems import Evaluation, Problem, TrajectoryProblem
 from ebmbd.result import History, SolveResult
 from ebmbd.solver import clear_cache, solve, solve_batch
 from ebmbd.envs.mujoco_problem import MujocoProblem  # noqa: E402, I001
+from ebmbd import mpc  # noqa: E402
 
 __version__ = "0.1.0"
 
@@ -40,4 +41,5 @@ __all__ = [
     "presets",
     "clear_cache",
     "MujocoProblem",
+    "mpc",
 ]

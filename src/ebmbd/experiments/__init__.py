@@ -10,4 +10,5 @@ REPRODUCERS: dict[str, str] = {
     "comparison": "ebmbd.experiments.comparison",
     "figures": "ebmbd.experiments.figures",
     "suite": "ebmbd.experiments.suite",
+    "mpc": "ebmbd.experiments.mpc",
 }
