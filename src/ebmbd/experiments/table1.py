@@ -17,7 +17,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ebmbd.envs import obstacles2d
-from ebmbd.experiments import common
+from ebmbd.experiments import common, executor
 
 PAPER = {  # Table I of the paper (RTX 3070): mean cost, mean final distance, runtime (s)
     "mbd": (514.6, 4.3590, 0.0382),
@@ -46,6 +46,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--chunk", type=int, default=25, help="seeds solved per vectorised batch (default 25)")
     p.add_argument("--methods", default=",".join(ORDER), help="comma-separated subset of " + ",".join(ORDER))
     common.add_run_arguments(p)
+    executor.add_arguments(p)
 
 
 REQUIRED = ("method", "seed", "cost", "margin", "feasible", "final_distance", "runtime_s", "states")
@@ -82,15 +83,18 @@ def settings(problem, name: str, method, seeds: list[int], chunk: int) -> dict:
     }
 
 
+def job(problem, name: str, method, todo: list[int], size: int, config: dict) -> executor.Job:
+    """The seeds in ``todo`` of ``name``, in vectorised chunks of ``size``, as an executor job."""
+    return executor.Job(
+        name, config, problem, method, todo, size, lambda res, i: _record(res, problem, name, i)
+    )
+
+
 def run_method(
-    run: common.Run, problem, name: str, method, todo: list[int], size: int, config: dict, bar
+    run: common.Run, problem, name: str, method, todo: list[int], size: int, config: dict, bar, ex=None
 ) -> None:
     """Solve the seeds in ``todo``, in vectorised chunks of ``size``, writing each record."""
-    for part in common.chunks(todo, size):
-        common.solve_and_record(
-            run, name, config, problem, method, part, size, lambda res, i: _record(res, problem, name, i)
-        )
-        bar.update(len(part))
+    executor.run_jobs(run, [job(problem, name, method, todo, size, config)], ex, bar)
 
 
 def summarise(recs_by_group: dict[str, list[dict]]) -> dict:
@@ -196,6 +200,7 @@ def main(args: argparse.Namespace) -> int:
         raise ValueError(f"--projection-trajectories must be >= 0, got {args.projection_trajectories}")
     if args.chunk <= 0:
         raise ValueError(f"--chunk must be positive, got {args.chunk}")
+    ex = executor.from_args(args)
     problem = obstacles2d.problem()
     methods = obstacles2d.methods()
     groups = {}
@@ -215,10 +220,8 @@ def main(args: argparse.Namespace) -> int:
         total = sum(len(s) for s in groups.values())
         with tqdm(total=total, desc="table1", unit="traj") as bar:
             bar.update(total - sum(len(t) for t in todo.values()))
-            for n in groups:
-                bar.set_postfix_str(n)
-                size = configs[n]["batch"]
-                run_method(run, problem, n, methods[n], todo[n], size, configs[n], bar)
+            jobs = [job(problem, n, methods[n], todo[n], configs[n]["batch"], configs[n]) for n in groups]
+            executor.run_jobs(run, jobs, ex, bar)
         recs = run.load(groups)
         rows = summarise(recs)
         md = markdown(rows)
