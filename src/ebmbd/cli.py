@@ -1,4 +1,4 @@
-"""Command line: ``ebmbd demo``, ``ebmbd solve``, ``ebmbd reproduce NAME``, ``ebmbd list``.
+"""Command line: ``ebmbd demo``, ``ebmbd solve``, ``ebmbd reproduce NAME``, ``ebmbd sweep``, ``ebmbd list``.
 
 Exit status: 0 on success, 2 with a one-line reason for bad input, 1 for any
 other failure.
@@ -169,6 +169,12 @@ def build_parser() -> argparse.ArgumentParser:
         ep = rsub.add_parser(name, help=(mod.__doc__ or "").strip().splitlines()[0])
         mod.add_arguments(ep)
         ep.set_defaults(func=mod.main)
+
+    from ebmbd.experiments import sweep as _sweep
+
+    sw = sub.add_parser("sweep", help=(_sweep.__doc__ or "").strip().splitlines()[0].split(": ", 1)[-1])
+    _sweep.add_arguments(sw)
+    sw.set_defaults(func=_sweep.main)
 
     ls = sub.add_parser("list", help="list methods, environments and reproductions")
     ls.set_defaults(func=_list)

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from ebmbd.experiments import common
+from ebmbd.experiments import common, executor
 
 CIRCLE_TASKS = ["2d-r0.45", "2d-r0.8", "2d-r1.0", "field", "field-unicycle"]
 TASKS = CIRCLE_TASKS + ["uvms"]
@@ -79,6 +79,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--chunk", type=int, default=25, help="seeds solved per vectorised batch (default 25)")
     common.add_run_arguments(p)
+    executor.add_arguments(p)
 
 
 REQUIRED = ("task", "method", "seed", "cost", "margin", "feasible", "runtime_s")
@@ -197,20 +198,33 @@ def settings(task: str, name: str, seeds: list[int], chunk: int, field_seed: int
     }
 
 
+def job(task: str, name: str, todo: list[int], config: dict, field_seed: int) -> executor.Job:
+    """The seeds in ``todo`` of (task, method) as an executor job (a Ray worker builds the problem)."""
+    problem = _problem(task, field_seed, name in VECTOR)
+    factory = functools.partial(build_problem, task, field_seed, name in VECTOR)
+    return executor.Job(
+        group_name(task, name),
+        config,
+        problem,
+        build_method(name, task),
+        todo,
+        config["batch"],
+        functools.partial(_record_of, task, name),
+        factory,
+        label=f"{task} {name}",
+    )
+
+
+def _record_of(task: str, name: str, res, i: int) -> dict:
+    return _record(res, i, task, name)
+
+
 def run_group(
-    run: common.Run, task: str, name: str, todo: list[int], config: dict, field_seed: int, bar
+    run: common.Run, task: str, name: str, todo: list[int], config: dict, field_seed: int, bar, ex=None
 ) -> None:
-    group = group_name(task, name)
     if not todo:
         return
-    problem = _problem(task, field_seed, name in VECTOR)
-    method = build_method(name, task)
-    size = config["batch"]
-    for part in common.chunks(todo, size):
-        common.solve_and_record(
-            run, group, config, problem, method, part, size, lambda res, i: _record(res, i, task, name)
-        )
-        bar.update(len(part))
+    executor.run_jobs(run, [job(task, name, todo, config, field_seed)], ex, bar)
 
 
 def _pct_ci(flags) -> tuple[float, float]:
@@ -354,6 +368,7 @@ def main(args: argparse.Namespace) -> int:
         raise ValueError(
             "nothing to run: no chosen method supports the chosen tasks with a positive seed count"
         )
+    ex = executor.from_args(args)
     configs = {key: settings(*key, seeds, args.chunk, args.field_seed) for key, seeds in plan.items()}
     with common.open_run(
         args.out, "comparison", force=args.force, resume=args.resume, recompute_stale=args.recompute_stale
@@ -365,9 +380,8 @@ def main(args: argparse.Namespace) -> int:
         total = sum(len(s) for s in plan.values())
         with tqdm(total=total, desc="comparison", unit="solve") as bar:
             bar.update(total - sum(len(t) for t in todo.values()))
-            for task, n in plan:
-                bar.set_postfix_str(f"{task} {n}")
-                run_group(run, task, n, todo[(task, n)], configs[(task, n)], args.field_seed, bar)
+            jobs = [job(*key, todo[key], configs[key], args.field_seed) for key in plan if todo[key]]
+            executor.run_jobs(run, jobs, ex, bar)
         records = run.load({group_name(*key): seeds for key, seeds in plan.items()})
         rows = summarise(records, plan)
         md = markdown(rows)

@@ -30,8 +30,8 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import hashlib
 import os
-import uuid
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -216,7 +216,11 @@ def _solve_task(token: str, source, method, seeds: list[int], size: int, diagnos
 
 
 class _Sources:
-    """One token and one transfer per distinct problem of a run."""
+    """One token and one transfer per distinct problem of a run.
+
+    The token is a hash of the pickled problem (or factory), so a worker that already holds an
+    identical problem from an earlier run on the same cluster reuses it and its compiled solves.
+    """
 
     def __init__(self, ray):
         self.ray = ray
@@ -227,23 +231,29 @@ class _Sources:
         hit = self.by_id.get(key)
         if hit is None:
             if job.factory is not None:
-                src = ("factory", job.factory)
                 keep = job.factory
+                token = self._token(job, keep)
+                src = ("factory", job.factory)
             else:
-                src = ("ref", [self._put(job)])
                 keep = job.problem
-            hit = (keep, uuid.uuid4().hex, src)
+                token = self._token(job, keep)
+                src = ("ref", [self.ray.put(keep)])
+            hit = (keep, token, src)
             self.by_id[key] = hit
         return hit[1], hit[2]
 
-    def _put(self, job: Job):
+    def _token(self, job: Job, obj) -> str:
+        from ray import cloudpickle
+
         try:
-            return self.ray.put(job.problem)
+            data = cloudpickle.dumps(obj)
         except Exception as e:  # noqa: BLE001 - any pickling failure means the same thing
+            what = "problem factory" if job.factory is not None else "problem"
             raise ValueError(
-                f"--executor ray: the problem of {job.group} cannot be sent to a worker "
+                f"--executor ray: the {what} of {job.group} cannot be sent to a worker "
                 f"({type(e).__name__}: {e}); give its Job a picklable factory"
             ) from None
+        return hashlib.sha256(data).hexdigest()
 
 
 def _unwrap(ray, error: BaseException, job: Job, part: list[int], ex: Executor) -> BaseException:

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ebmbd.experiments import common
+from ebmbd.experiments import common, executor
 
 FIGURES = ("degradation", "mountain", "kappa", "bound", "iterates")
 KAPPAS = (0.05, 0.5, 1.0, 1.5, 2.0, 10.0)
@@ -66,6 +66,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="comma-separated subset of " + ",".join(FIGURES) + " (default: all)",
     )
     common.add_run_arguments(p, resume_help="reuse the records already in --out")
+    executor.add_arguments(p)
     p.add_argument("--trajectories", type=int, default=50, help="degradation: seeds per radius (50)")
     p.add_argument("--kappas", type=_csv_floats, default=KAPPAS, help="kappa: the κ values (paper's six)")
     p.add_argument("--kappa-seeds", type=int, default=15, help="kappa: seeds per κ (15)")
@@ -114,14 +115,15 @@ def _solve_group(
     record,
     required,
     diagnostics: bool = False,
+    ex=None,
 ) -> list[dict]:
     """Per-seed records of ``group``: solve the seeds without a valid one as one batch of
-    ``len(seeds)`` (the batch size is in ``config``), then load them all (none may be missing)."""
+    ``len(seeds)`` (the batch size is in ``config``) with the executor ``ex`` (None: here),
+    then load them all (none may be missing)."""
     todo = run.pending(group, seeds, config, required)
     if todo:
-        common.solve_and_record(
-            run, group, config, problem, method, todo, len(seeds), record, diagnostics=diagnostics
-        )
+        job = executor.Job(group, config, problem, method, todo, len(seeds), record, diagnostics=diagnostics)
+        executor.run_jobs(run, [job], ex)
     return run.load({group: seeds})[group]
 
 
@@ -196,6 +198,7 @@ def degradation(run: common.Run, args) -> dict:
             seeds,
             record,
             ("seed", "cost", "final_distance", "feasible", "margin", "states"),
+            ex=args,
         )
         rec = {
             k: [r[k] for r in recs]
@@ -381,6 +384,7 @@ def kappa_sweep(run: common.Run, args) -> dict:
             seeds,
             record,
             ("alive_fraction", "feasible_fraction", "offset", "cost", "feasible"),
+            ex=args,
         )
         alive = np.stack([_arr(r["alive_fraction"]) for r in per_seed])
         feas_frac = np.stack([_arr(r["feasible_fraction"]) for r in per_seed])
@@ -593,6 +597,7 @@ def bound_figure(run: common.Run, args) -> dict:
             record,
             BOUND_PER_SEED,
             diagnostics=True,
+            ex=args,
         )
         a = {k: np.stack([_arr(r[k]) for r in per_seed]) for k in BOUND_PER_SEED}
         alive, layer, pv, pl = a["alive"], a["layer"], a["pv"], a["pl"]
@@ -846,6 +851,7 @@ def _fmt_value(v) -> str:
 
 def main(args: argparse.Namespace) -> int:
     names = _check_args(args)
+    executor.from_args(args)  # bad executor flags fail before anything compiles
     with common.open_run(
         args.out, "figures", force=args.force, resume=args.resume, recompute_stale=args.recompute_stale
     ) as run:

@@ -16,13 +16,14 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from ebmbd.experiments import common
+from ebmbd.experiments import common, executor
 from ebmbd.solver import solve
 
 PAPER = {  # Table II of the paper (GPU): mean cost, success %, runtime (s)
@@ -45,6 +46,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int, default=None, help="override diffusion steps (default: Table II's)")
     p.add_argument("--no-extras", action="store_true", help="skip the iterate figure and the video")
     common.add_run_arguments(p)
+    executor.add_arguments(p)
 
 
 REQUIRED = ("method", "seed", "cost", "margin", "feasible", "success", "outcome", "final_distance")
@@ -107,23 +109,42 @@ def settings(args, problem, method, seeds: list[int]) -> dict:
     }
 
 
-def run(rd: common.Run, problem, methods: dict, names: list[str], seeds: list[int], configs: dict) -> None:
-    """Solve every (method, seed) without a valid record, chunk by chunk, alternating methods."""
+def run(
+    rd: common.Run,
+    problem,
+    methods: dict,
+    names: list[str],
+    seeds: list[int],
+    configs: dict,
+    ex=None,
+    factory=None,
+) -> None:
+    """Solve every (method, seed) without a valid record, chunk by chunk, alternating methods.
+
+    ``ex``: the executor (:func:`executor.from_args`; None runs here); ``factory`` builds the
+    problem in a Ray worker (the MuJoCo problem does not pickle).
+    """
     todo = {n: rd.pending(n, seeds, configs[n], REQUIRED) for n in names}  # all checked up front
     total = len(names) * len(seeds)
     size = configs[names[0]]["batch"]
+    jobs = []
+    for part in common.chunks(seeds, size):
+        for n in names:
+            mine = [s for s in part if s in todo[n]]
+            if not mine:
+                continue
+            record = functools.partial(_record_i, n)
+            label = f"{n} seeds {mine[0]}..{mine[-1]}"
+            jobs.append(
+                executor.Job(n, configs[n], problem, methods[n], mine, size, record, factory, label=label)
+            )
     with tqdm(total=total, desc="table2", unit="traj") as bar:
         bar.update(total - sum(len(t) for t in todo.values()))
-        for part in common.chunks(seeds, size):
-            for n in names:
-                mine = [s for s in part if s in todo[n]]
-                if not mine:
-                    continue
-                bar.set_postfix_str(f"{n} seeds {mine[0]}..{mine[-1]}")
-                common.solve_and_record(
-                    rd, n, configs[n], problem, methods[n], mine, size, lambda res, i, n=n: _record(res, n, i)
-                )
-                bar.update(len(mine))
+        executor.run_jobs(rd, jobs, ex, bar)
+
+
+def _record_i(method: str, res, i: int) -> dict:
+    return _record(res, method, i)
 
 
 def summarise(recs: dict[str, list[dict]]) -> dict:
@@ -294,6 +315,7 @@ def main(args: argparse.Namespace) -> int:
 
     if args.backend not in BACKENDS:  # before --out is created: a rejected run leaves nothing behind
         raise ValueError(f"unknown backend {args.backend!r}; choose one of: {', '.join(BACKENDS)}")
+    ex = executor.from_args(args)
     problem = _problem(args)
     methods = _methods(args)
     seeds = list(range(args.trajectories))
@@ -302,7 +324,7 @@ def main(args: argparse.Namespace) -> int:
         args.out, "table2", force=args.force, resume=args.resume, recompute_stale=args.recompute_stale
     ) as r:
         out = r.out
-        run(r, problem, methods, names, seeds, configs)
+        run(r, problem, methods, names, seeds, configs, ex, functools.partial(_problem, args))
         recs = r.load({n: seeds for n in names})
         rows = summarise(recs)
         md = markdown(rows)

@@ -1,0 +1,435 @@
+"""``ebmbd sweep``: a grid or a random search over method settings on a task family's tune seeds.
+
+A *family* (:class:`Family`) is a set of tasks indexed by a task seed, with the task seeds and
+solve seeds kept for tuning, and the base methods; :data:`FAMILIES` registers them (add a family
+with :func:`register_family`; the generalisation suite's families can be registered the same way).
+Built in:
+
+* ``random-field``: random circle fields (:func:`ebmbd.envs.random_field.problem`, point
+  dynamics); tune tasks: field seeds 0-9, solve seeds 0-3.
+* ``random-field-unicycle``: the same fields with unicycle dynamics.
+* ``uvms``: the UVMS task (one task); tune seeds 50-69 (``reproduce table2`` reports 0-49).
+
+A trial is one setting: the base method (``--method``) with every ``--param PATH=V1,V2,...``
+replaced (``PATH`` a field of the method, or of its barrier: ``barrier.kappa``); it solves every
+tune task from every solve seed (one batch of the solve seeds per task) and reports
+``feasible_pct`` (mean over solves), ``mean_cost``, ``mean_feasible_cost`` and
+``success_pct`` (where the task reports success). The grid is the product of the ``--param``
+lists; ``--search random --trials N`` draws N settings from them instead (Ray Tune's random
+search, seeded by ``--search-seed``).
+
+``--executor ray`` runs the trials with Ray Tune (one trial per setting, ``--task-cpus`` CPUs
+each, a failed trial retried up to ``--max-retries`` times); ``--executor local`` runs the grid
+here, one setting after another. Both give the same numbers for the same setting. Writes
+``sweep.json`` (every trial, its per-solve results and the best setting by ``--metric``) and
+``sweep.md`` (one row per trial, best first).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import itertools
+import json
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ebmbd.experiments import common, executor
+
+METRICS = {  # name: the direction that is better
+    "feasible_pct": "max",
+    "success_pct": "max",
+    "mean_cost": "min",
+    "mean_feasible_cost": "min",
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Family:
+    """Tasks indexed by a task seed, with the seeds kept for tuning.
+
+    Attributes:
+        name: the ``--family`` name.
+        build: ``build(task_seed) -> problem``; picklable (a module-level function or a
+            ``functools.partial`` of one), so that Ray workers can build the tasks.
+        tune_tasks: task seeds to tune on (``--tasks N`` keeps the first N).
+        tune_seeds: solve seeds per task (``--seeds A:B`` replaces them).
+        methods: ``methods() -> {name: method}``, the base methods ``--method`` picks from.
+        description: one line for ``--help``.
+    """
+
+    name: str
+    build: Callable[[int], Any]
+    tune_tasks: tuple[int, ...]
+    tune_seeds: tuple[int, ...]
+    methods: Callable[[], dict]
+    description: str = ""
+
+
+def _field_problem(task_seed: int, dynamics: str = "point"):
+    from ebmbd.envs import random_field
+
+    return random_field.problem(seed=int(task_seed), dynamics=dynamics)
+
+
+def _field_methods() -> dict:
+    from ebmbd.envs import random_field
+
+    return random_field.methods()
+
+
+def _uvms_problem(task_seed: int):
+    from ebmbd.envs import uvms
+
+    return uvms.problem(backend="mujoco")
+
+
+def _uvms_methods() -> dict:
+    from ebmbd.envs import uvms
+
+    return uvms.methods()
+
+
+FAMILIES: dict[str, Family] = {}
+
+
+def register_family(family: Family) -> Family:
+    """Add ``family`` to :data:`FAMILIES` (``ebmbd sweep --family NAME``)."""
+    FAMILIES[family.name] = family
+    return family
+
+
+register_family(
+    Family(
+        "random-field",
+        functools.partial(_field_problem, dynamics="point"),
+        tuple(range(10)),
+        tuple(range(4)),
+        _field_methods,
+        "random circle fields, point dynamics (field seeds 0-9 x solve seeds 0-3)",
+    )
+)
+register_family(
+    Family(
+        "random-field-unicycle",
+        functools.partial(_field_problem, dynamics="unicycle"),
+        tuple(range(10)),
+        tuple(range(4)),
+        _field_methods,
+        "random circle fields, unicycle dynamics (field seeds 0-9 x solve seeds 0-3)",
+    )
+)
+register_family(
+    Family("uvms", _uvms_problem, (0,), tuple(range(50, 70)), _uvms_methods, "the UVMS task (seeds 50-69)")
+)
+
+
+# -- arguments ---------------------------------------------------------------------------------------
+
+
+def _value(text: str):
+    t = text.strip()
+    for kind in (int, float):
+        try:
+            return kind(t)
+        except ValueError:
+            pass
+    if t.lower() in ("true", "false"):
+        return t.lower() == "true"
+    if t.lower() == "none":
+        return None
+    return t
+
+
+def parse_param(text: str) -> tuple[str, list]:
+    """``PATH=V1,V2,...`` as (PATH, [values]) (numbers, true/false, none, else text)."""
+    path, sep, values = str(text).partition("=")
+    vals = [_value(v) for v in values.split(",") if v.strip()]
+    if not sep or not path.strip() or not vals:
+        raise ValueError(f"--param {text!r}: expected PATH=V1,V2,..., e.g. --param barrier.kappa=0.1,0.31,1")
+    return path.strip(), vals
+
+
+def apply_settings(method, setting: dict):
+    """``method`` with each ``PATH: value`` of ``setting`` replaced (``barrier.kappa``: a nested field)."""
+    for path, value in setting.items():
+        method = _replace(method, path.split("."), value, path)
+    return method
+
+
+def _replace(obj, parts: list[str], value, path: str):
+    if not dataclasses.is_dataclass(obj):
+        raise ValueError(f"--param {path}: {type(obj).__name__} has no settings to replace")
+    names = [f.name for f in dataclasses.fields(obj)]
+    head = parts[0]
+    if head not in names:
+        raise ValueError(
+            f"--param {path}: {type(obj).__name__} has no field {head!r}; fields: {', '.join(names)}"
+        )
+    new = value if len(parts) == 1 else _replace(getattr(obj, head), parts[1:], value, path)
+    return dataclasses.replace(obj, **{head: new})
+
+
+def _seed_range(text: str) -> tuple[int, ...]:
+    a, sep, b = str(text).partition(":")
+    try:
+        lo, hi = (int(a), int(b)) if sep else (0, int(a))
+    except ValueError:
+        raise ValueError(f"--seeds {text!r}: expected START:END or a count, e.g. --seeds 0:4") from None
+    if lo < 0 or hi <= lo:
+        raise ValueError(f"--seeds {text!r}: expected 0 <= START < END")
+    return tuple(range(lo, hi))
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--family",
+        default="random-field",
+        help="task family: " + "; ".join(f"{f.name} ({f.description})" for f in FAMILIES.values()),
+    )
+    p.add_argument("--method", default="eb-mbd", help="base method of the family (default eb-mbd)")
+    p.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="PATH=V1,V2,...",
+        help="a setting and its values, e.g. barrier.kappa=0.1,0.31,1 (repeat for a grid)",
+    )
+    p.add_argument("--tasks", type=int, default=None, help="tune on the family's first N tune tasks")
+    p.add_argument("--seeds", default=None, help="solve seeds per task, START:END (default: the family's)")
+    p.add_argument("--samples", type=int, default=None, help="override num_samples of every setting")
+    p.add_argument("--steps", type=int, default=None, help="override num_steps of every setting")
+    p.add_argument("--metric", default="feasible_pct", choices=list(METRICS), help="what ranks the trials")
+    p.add_argument("--search", default="grid", choices=("grid", "random"), help="grid (default) or random")
+    p.add_argument("--trials", type=int, default=None, help="--search random: settings to draw")
+    p.add_argument("--search-seed", type=int, default=0, help="--search random: its seed (default 0)")
+    p.add_argument("--out", required=True, help="output directory (created if missing)")
+    p.add_argument("--force", action="store_true", help="overwrite a previous sweep in --out")
+    executor.add_arguments(p)
+
+
+@dataclasses.dataclass(frozen=True)
+class Spec:
+    """What every trial shares: the family, the base method, the tune tasks and seeds."""
+
+    family: str
+    build: Callable[[int], Any]
+    method: Any
+    tasks: tuple[int, ...]
+    seeds: tuple[int, ...]
+
+
+def _spec(args) -> tuple[Spec, list[tuple[str, list]]]:
+    if args.family not in FAMILIES:
+        raise ValueError(f"unknown --family {args.family!r}; choose from {', '.join(FAMILIES)}")
+    fam = FAMILIES[args.family]
+    methods = fam.methods()
+    if args.method not in methods:
+        raise ValueError(f"unknown --method {args.method!r} for {fam.name}; choose from {', '.join(methods)}")
+    params = [parse_param(t) for t in args.param]
+    if not params:
+        raise ValueError("nothing to sweep: give at least one --param PATH=V1,V2,...")
+    names = [n for n, _ in params]
+    if len(set(names)) != len(names):
+        raise ValueError(f"--param names a setting twice: {names}")
+    for flag in ("tasks", "samples", "steps", "trials"):
+        v = getattr(args, flag)
+        if v is not None and v <= 0:
+            raise ValueError(f"--{flag} must be positive, got {v}")
+    if args.search == "random" and args.trials is None:
+        raise ValueError("--search random needs --trials N")
+    if args.search == "random" and args.executor != "ray":
+        raise ValueError("--search random runs on Ray Tune: add --executor ray (or use --search grid)")
+    tasks = fam.tune_tasks if args.tasks is None else fam.tune_tasks[: args.tasks]
+    if args.tasks is not None and args.tasks > len(fam.tune_tasks):
+        raise ValueError(f"--tasks {args.tasks}: {fam.name} has {len(fam.tune_tasks)} tune tasks")
+    seeds = fam.tune_seeds if args.seeds is None else _seed_range(args.seeds)
+    base = methods[args.method]
+    over = {k: v for k, v in (("num_samples", args.samples), ("num_steps", args.steps)) if v is not None}
+    base = dataclasses.replace(base, **over)
+    for combo in itertools.product(*(v for _, v in params)):  # every setting builds, before any solve
+        apply_settings(base, dict(zip(names, combo, strict=True)))
+    return Spec(fam.name, fam.build, base, tuple(tasks), tuple(seeds)), params
+
+
+# -- one trial ----------------------------------------------------------------------------------------
+
+
+def evaluate(setting: dict, spec: Spec) -> dict:
+    """Solve every tune task from every solve seed with ``setting``; the trial's metrics and solves."""
+    method = apply_settings(spec.method, setting)
+    solves = []
+    for task in spec.tasks:
+        problem = spec.build(task)
+        res = common.solve_chunk(problem, method, list(spec.seeds), len(spec.seeds))
+        for i, seed in enumerate(spec.seeds):
+            r = res[i]
+            row = {
+                "task": int(task),
+                "seed": int(seed),
+                "cost": float(r.cost),
+                "feasible": bool(r.feasible),
+                "margin": float(r.margin),
+            }
+            if "success" in r.extras:
+                row["success"] = bool(np.asarray(r.extras["success"]))
+            solves.append(row)
+    return {**summarise(solves), "solves": solves}
+
+
+def summarise(solves: list[dict]) -> dict:
+    cost = np.array([s["cost"] for s in solves], dtype=float)
+    feas = np.array([s["feasible"] for s in solves], dtype=bool)
+    out = {
+        "n": len(solves),
+        "feasible_pct": 100.0 * float(feas.mean()),
+        "mean_cost": float(cost.mean()),
+        "mean_feasible_cost": float(cost[feas].mean()) if feas.any() else math.nan,
+    }
+    if all("success" in s for s in solves):
+        out["success_pct"] = 100.0 * float(np.mean([s["success"] for s in solves]))
+    return out
+
+
+def _tune_trial(config: dict, spec: Spec, names: list[str]) -> None:
+    from ray import tune
+
+    setting = {n: config[f"p{k}"] for k, n in enumerate(names)}
+    m = evaluate(setting, spec)
+    tune.report({**{k: v for k, v in m.items() if k != "solves"}, "solves_json": json.dumps(m["solves"])})
+
+
+# -- running the trials ---------------------------------------------------------------------------------
+
+
+def _local(spec: Spec, params) -> list[dict]:
+    from tqdm import tqdm
+
+    names = [n for n, _ in params]
+    combos = list(itertools.product(*(v for _, v in params)))
+    trials = []
+    for combo in tqdm(combos, desc="sweep", unit="trial"):
+        setting = dict(zip(names, combo, strict=True))
+        trials.append({"setting": setting, **evaluate(setting, spec)})
+    return trials
+
+
+def _ray(spec: Spec, params, args, out: Path) -> list[dict]:
+    ex = executor.from_args(args)
+    executor.ensure_ray(ex)
+    from ray import tune
+
+    names = [n for n, _ in params]
+    if args.search == "grid":
+        space = {f"p{k}": tune.grid_search(v) for k, (_, v) in enumerate(params)}
+        tcfg = tune.TuneConfig(num_samples=1)
+    else:
+        from ray.tune.search.basic_variant import BasicVariantGenerator
+
+        space = {f"p{k}": tune.choice(v) for k, (_, v) in enumerate(params)}
+        tcfg = tune.TuneConfig(
+            num_samples=args.trials, search_alg=BasicVariantGenerator(random_state=args.search_seed)
+        )
+    resources = {"cpu": ex.task_cpus, "gpu": ex.task_gpus}
+    trainable = tune.with_resources(tune.with_parameters(_tune_trial, spec=spec, names=names), resources)
+    tuner = tune.Tuner(
+        trainable,
+        param_space=space,
+        tune_config=tcfg,
+        run_config=tune.RunConfig(
+            name="tune",
+            storage_path=str((out / "tune").resolve()),
+            verbose=1,
+            failure_config=tune.FailureConfig(max_failures=ex.max_retries),
+        ),
+    )
+    grid = tuner.fit()
+    trials = []
+    for r in grid:
+        if r.error is not None:
+            raise _cause(r.error)
+        setting = {n: r.config[f"p{k}"] for k, n in enumerate(names)}
+        m = dict(r.metrics)
+        trials.append(
+            {
+                "setting": setting,
+                **{k: m[k] for k in ("n", "feasible_pct", "mean_cost", "mean_feasible_cost") if k in m},
+                **({"success_pct": m["success_pct"]} if "success_pct" in m else {}),
+                "solves": json.loads(m["solves_json"]),
+            }
+        )
+    order = {tuple(c): i for i, c in enumerate(itertools.product(*(v for _, v in params)))}
+    trials.sort(key=lambda t: order.get(tuple(t["setting"][n] for n in names), len(order)))
+    return trials
+
+
+def _cause(error: BaseException) -> BaseException:
+    """The trial's own exception behind Tune's and Ray's wrappers."""
+    seen = 0
+    while seen < 5:
+        inner = getattr(error, "cause", None) or error.__cause__
+        if inner is None or not isinstance(inner, BaseException):
+            break
+        error, seen = inner, seen + 1
+    if isinstance(error, ValueError | TypeError):
+        return error
+    return RuntimeError(f"a sweep trial failed: {type(error).__name__}: {str(error).strip()[:300]}")
+
+
+def rank(trials: Sequence[dict], metric: str) -> list[dict]:
+    """Trials best first by ``metric`` (NaN last), ties kept in grid order."""
+    sign = -1.0 if METRICS[metric] == "max" else 1.0
+
+    def key(t):
+        v = t.get(metric, math.nan)
+        return (not math.isfinite(v), sign * v if math.isfinite(v) else 0.0)
+
+    return sorted(trials, key=key)
+
+
+def markdown(trials: Sequence[dict], names: list[str], metric: str) -> str:
+    success = all("success_pct" in t for t in trials)
+    header = [*names, "N", "Feasible %", "Mean cost", "Mean feasible cost"]
+    header += ["Success %"] if success else []
+    body = []
+    for t in rank(trials, metric):
+        row = [t["setting"][n] for n in names]
+        row += [t["n"], f"{t['feasible_pct']:.1f}", f"{t['mean_cost']:.1f}"]
+        row.append("n/a" if not math.isfinite(t["mean_feasible_cost"]) else f"{t['mean_feasible_cost']:.1f}")
+        if success:
+            row.append(f"{t['success_pct']:.1f}")
+        body.append(row)
+    return common.markdown_table(header, body)
+
+
+def main(args: argparse.Namespace) -> int:
+    spec, params = _spec(args)
+    ex = executor.from_args(args)
+    names = [n for n, _ in params]
+    with common.open_run(args.out, "sweep", force=args.force) as run:
+        out = run.out
+        trials = _local(spec, params) if ex.kind == "local" else _ray(spec, params, args, out)
+        best = rank(trials, args.metric)[0]
+        md = markdown(trials, names, args.metric)
+        data = {
+            "family": spec.family,
+            "method": common.method_settings(spec.method),
+            "params": dict(params),
+            "tasks": list(spec.tasks),
+            "seeds": list(spec.seeds),
+            "metric": args.metric,
+            "search": args.search,
+            "trials": trials,
+            "best": {"setting": best["setting"], args.metric: best.get(args.metric)},
+        }
+        common.write_json_atomic(out / "sweep.json", data)
+        common.write_text_atomic(out / "sweep.md", md)
+    print(md)
+    print(f"best by {args.metric}: {best['setting']}")
+    print(f"wrote {out / 'sweep.json'} and {out / 'sweep.md'}")
+    return 0
