@@ -5,7 +5,8 @@
 
 Runs each reproduction twice in this process on a fresh ``--out``: locally, then as Ray tasks on
 a local Ray instance of ``--num-cpus`` CPUs (started before timing; its start-up time is printed
-separately). Both runs compile from scratch (the Ray workers have no compilation cache), use the
+separately; its workers run at this process's priority, as ``ebmbd``'s own local instance's do).
+Both runs compile from scratch (the Ray workers have no compilation cache), use the
 same chunks and give the same records (checked, runtimes aside). Prints each wall time and the
 ratio ray / local. Table I: MBD and EB-MBD, ``--table1`` seeds, chunks of ``--table1-chunk``.
 Table II (fast): ``uvms.methods()``'s budget, ``--table2`` seeds, chunks of 2, ``--no-extras``.
@@ -55,6 +56,7 @@ def main() -> None:
 
     from ebmbd.cli import main as cli
 
+    os.environ.setdefault("RAY_worker_niceness", "0")  # as executor.ensure_ray: workers at our priority
     t0 = time.perf_counter()
     ray.init(
         num_cpus=a.num_cpus or os.cpu_count(),

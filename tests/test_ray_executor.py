@@ -26,7 +26,11 @@ SMALL = ["reproduce", "table1", "--trajectories", "4", "--projection-trajectorie
 SMALL += ["--chunk", "2", "--methods", "eb-mbd"]
 TOTAL = 4
 RUNTIME_KEYS = ("runtime_s", "compile_s")
-CACHE_ENV = ("JAX_COMPILATION_CACHE_DIR", "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS")
+WORKER_ENV = (
+    "JAX_COMPILATION_CACHE_DIR",
+    "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS",
+    "RAY_worker_niceness",
+)
 
 
 def _records(out: Path) -> list[Path]:
@@ -50,8 +54,9 @@ def _assert_same_records(ref: Path, got: Path) -> None:
 def cluster(tmp_path_factory):
     ray = pytest.importorskip("ray")
     cache = tmp_path_factory.mktemp("jax-cache")
-    old = {k: os.environ.get(k) for k in CACHE_ENV}
-    os.environ.update({CACHE_ENV[0]: str(cache), CACHE_ENV[1]: "0"})  # inherited by the workers only
+    old = {k: os.environ.get(k) for k in WORKER_ENV}
+    os.environ.update({WORKER_ENV[0]: str(cache), WORKER_ENV[1]: "0"})  # inherited by the workers only
+    os.environ.setdefault("RAY_worker_niceness", "0")
     try:
         ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, runtime_env=_worker_env())
     finally:
@@ -166,7 +171,7 @@ def test_a_killed_worker_is_retried_and_the_run_completes(cluster, reference, tm
 def _subprocess_env(cluster) -> dict:
     env = dict(os.environ)
     env.update(JAX_PLATFORMS="cpu", PYTHONUNBUFFERED="1")
-    env.update({CACHE_ENV[0]: str(cluster["cache"]), CACHE_ENV[1]: "0"})
+    env.update({WORKER_ENV[0]: str(cluster["cache"]), WORKER_ENV[1]: "0"})
     return env
 
 

@@ -20,7 +20,8 @@ batch and hence every number in a record is the same under both executors.
   the chunks that had not come back.
 
 Ray is found at ``--address``, else ``RAY_ADDRESS``, else a local instance is started with
-``--num-cpus`` CPUs (default ``os.cpu_count()``). A worker builds each problem once (from a
+``--num-cpus`` CPUs (default ``os.cpu_count()``), whose workers run at the driver's priority
+(Ray's default is nice 15). A worker builds each problem once (from a
 picklable factory if the job gives one, else from the pickled problem) and keeps it, so its
 compiled solves are reused across chunks. With ``--task-gpus 0`` workers run JAX on the CPU.
 """
@@ -178,6 +179,9 @@ def ensure_ray(ex: Executor):
         ray.init(address=address, **kwargs)
     else:
         os.environ.pop("RAY_ADDRESS", None)
+        # Ray runs workers at nice 15 by default; at the driver's priority a local run on a
+        # shared machine gets the share of the CPU a local --executor local run gets
+        os.environ.setdefault("RAY_worker_niceness", "0")
         ray.init(num_cpus=ex.num_cpus or os.cpu_count() or 1, **kwargs)
     return ray
 
