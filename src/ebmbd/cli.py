@@ -1,4 +1,4 @@
-"""Command line: ``ebmbd demo``, ``ebmbd solve``, ``ebmbd reproduce NAME``, ``ebmbd list``.
+"""Command line: ``ebmbd demo``, ``ebmbd solve``, ``ebmbd reproduce NAME``, ``ebmbd sweep``, ``ebmbd list``.
 
 Exit status: 0 on success, 2 with a one-line reason for bad input, 1 for any
 other failure.
@@ -211,6 +211,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_episode_arguments(m)
     m.set_defaults(func=_mpc)
+
+
+    from ebmbd.experiments import sweep as _sweep
+
+    sw = sub.add_parser("sweep", help=(_sweep.__doc__ or "").strip().splitlines()[0].split(": ", 1)[-1])
+    _sweep.add_arguments(sw)
+    sw.set_defaults(func=_sweep.main)
 
     ls = sub.add_parser("list", help="list methods, environments and reproductions")
     ls.set_defaults(func=_list)
