@@ -1,6 +1,6 @@
 """Research probe: candidate EB-MBD defaults on the suite's TUNE seeds (even seeds only).
 
-    PYTHONPATH=src python studies/default_probe.py --configs paper,adaptive,auto --seeds 4 \\
+    PYTHONPATH=src python studies/default_probe.py --configs mbd,adaptive-fw,rel-fw --seeds 6 \\
         --families "circles-cluttered/unicycle/dist-quad" --samples 350 --steps 100
 
 Prints, per family and configuration, feasible %, arrived % and mean final distance.
@@ -16,6 +16,7 @@ import numpy as np
 
 import ebmbd
 from ebmbd.envs import families as F
+from ebmbd.experiments import suite
 
 
 def configs(n: int, s: int) -> dict:
@@ -30,6 +31,13 @@ def configs(n: int, s: int) -> dict:
         "paper": ebmbd.EBMBD(**size, **paper),
         "adaptive": ebmbd.EBMBD(**size, temperature=0.01, barrier=A()),
         "adaptive-fw": ebmbd.EBMBD(**size, temperature=0.01, barrier=A(), **fw),
+        "ess05": ebmbd.EBMBD(**size, temperature="ess", barrier=A(), target_ess=0.05, fallback_window=0.1),
+        "ess05-restore": ebmbd.EBMBD(
+            **size, temperature="ess", barrier=A(), target_ess=0.05, restore=True, fallback_window=0.1
+        ),
+        "ess05-safe": ebmbd.EBMBD(
+            **size, temperature="ess", barrier=A(), target_ess=0.05, safeguard=True, fallback_window=0.1
+        ),
         "ess05-fw": ebmbd.EBMBD(**size, temperature="ess", barrier=A(), target_ess=0.05, **fw),
         "ess01-fw": ebmbd.EBMBD(**size, temperature="ess", barrier=A(), target_ess=0.01, **fw),
         "rel-fw": ebmbd.EBMBD(**size, **rel, **fw),
@@ -44,7 +52,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--configs", default="mbd,paper,adaptive,auto")
     ap.add_argument("--families", default=",".join(F.family_names(scale_variants=False, blackbox=False)))
-    ap.add_argument("--seeds", type=int, default=4, help="number of tune seeds per family")
+    ap.add_argument("--seeds", type=int, default=6, help="number of tune seeds per family")
     ap.add_argument("--samples", type=int, default=350)
     ap.add_argument("--steps", type=int, default=100)
     a = ap.parse_args()
@@ -55,11 +63,10 @@ def main() -> None:
         for name in names:
             feas, arr, fd = [], [], []
             t0 = time.time()
-            for t in tasks:
-                r = ebmbd.solve(t.problem, cfg[name], seed=t.seed)
-                d = np.linalg.norm(r.states[-1, :2] - t.target)
-                feas.append(bool(r.feasible))
-                arr.append(bool(r.feasible) and d <= t.threshold)
+            for t, r in zip(tasks, suite.solve_tasks(tasks, cfg[name], len(tasks)), strict=True):
+                d = np.linalg.norm(r["states"][-1, :2] - t.target)
+                feas.append(bool(r["feasible"]))
+                arr.append(bool(r["feasible"]) and d <= t.threshold)
                 fd.append(d)
             print(
                 f"{fam:40s} {name:12s} feasible {100 * np.mean(feas):5.1f}  arrived&feasible "

@@ -137,6 +137,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--families", default=None, help="comma-separated base families (default: all)")
     p.add_argument("--no-variants", action="store_true", help="skip the cost and constraint scale variants")
+    p.add_argument(
+        "--variants-for",
+        default=None,
+        help="methods run on the scale variants (default: every method; --quick: eb-mbd only)",
+    )
     p.add_argument("--quick", action="store_true", help="3 tasks per family, one black-box family (< 10 min)")
     p.add_argument("--out", required=True, help="output directory (created if missing)")
     g = p.add_mutually_exclusive_group()
