@@ -87,27 +87,28 @@ def solve_tasks(tasks: list[F.Task], method, batch: int) -> list[dict]:
 
     Every task must come from one family (same shapes). Returns one dict per task with
     ``decision``, ``cost``, ``margin``, ``feasible``, ``status``, ``states``/``actions``
-    (2D) or ``x`` (black-box) and ``runtime_s`` (the batch's wall time over its tasks).
+    (2D) or ``x`` (black-box) and ``runtime_s`` (the batch's wall time over its tasks,
+    compilation excluded).
     """
     from ebmbd.solver import _keys, run
 
     template = tasks[0].problem
     key = (tasks[0].family.partition(" / ")[0], method, batch)
-    fn = _COMPILED.get(key)
-    if fn is None:
 
-        def one(params, k):
-            out = run(_rebuild(template, params), method, k)
-            out.pop("history")
-            return out
+    def one(params, k):
+        out = run(_rebuild(template, params), method, k)
+        out.pop("history")
+        return out
 
-        fn = jax.jit(jax.vmap(one))
-        _COMPILED[key] = fn
     results = []
     for part in common.chunks(tasks, batch):
         padded = part + [part[-1]] * (batch - len(part))
         params = jax.tree.map(lambda *a: jnp.asarray(np.stack(a), jnp.float32), *[_params(t) for t in padded])
         keys = _keys([t.seed for t in padded])
+        fn = _COMPILED.get(key)
+        if fn is None:  # compiled ahead of time, so runtime_s excludes compilation
+            fn = jax.jit(jax.vmap(one)).lower(params, keys).compile()
+            _COMPILED[key] = fn
         t0 = time.perf_counter()
         out = jax.block_until_ready(fn(params, keys))
         dt = (time.perf_counter() - t0) / len(part)
@@ -143,6 +144,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="methods run on the scale variants (default: every method; --quick: eb-mbd only)",
     )
     p.add_argument("--quick", action="store_true", help="3 tasks per family, one black-box family (< 10 min)")
+    p.add_argument(
+        "--summary-only",
+        action="store_true",
+        help="with --resume: tabulate the records in --out, solve nothing",
+    )
     p.add_argument("--out", required=True, help="output directory (created if missing)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
@@ -205,6 +211,8 @@ def main(args: argparse.Namespace) -> int:
     for nm in ("seeds", "samples", "steps"):
         if getattr(args, nm) <= 0:
             raise ValueError(f"--{nm} must be positive, got {getattr(args, nm)}")
+    if args.summary_only and not args.resume:
+        raise ValueError("--summary-only reads an earlier run's records: pass --resume as well")
     count = QUICK["seeds"] if args.quick else args.seeds
     seeds = F.split_seeds(args.split, count)
     bases = base_families(args)
@@ -220,30 +228,37 @@ def main(args: argparse.Namespace) -> int:
     common.write_json_atomic(spath, settings)
     meths = methods(args.samples, args.steps)
     variants = [""] if args.no_variants else ["", *(f" / {v}" for v in F.SCALE_VARIANTS)]
+    if args.variants_for is not None:
+        with_variants = {m.strip() for m in args.variants_for.split(",") if m.strip()}
+    else:
+        with_variants = {"eb-mbd"} if args.quick else set(names)
     plan = [(b, [b + v for v in variants]) for b in bases]
-    total = sum(len(fams) * len(seeds) * len(names) for _, fams in plan)
-    with tqdm(total=total, desc="suite", unit="task") as bar:
+
+    def families_of(fams, m):
+        return fams if m in with_variants else fams[:1]
+
+    total = sum(len(families_of(fams, m)) * len(seeds) for _, fams in plan for m in names)
+    with tqdm(total=total, desc="suite", unit="task", disable=args.summary_only) as bar:
         for base, fams in plan:
+            if args.summary_only:
+                break
             tasks = {f: [F.make_task(f, s) for s in seeds] for f in fams}
             for m in names:
+                mine = families_of(fams, m)
                 todo = [
-                    t
-                    for f in fams
-                    for t in tasks[f]
-                    if t.seed in common.pending_seeds(out, _group(f, m), [t.seed])
+                    t for f in mine for t in tasks[f] if common.pending_seeds(out, _group(f, m), [t.seed])
                 ]
-                bar.update(len(fams) * len(seeds) - len(todo))
+                bar.update(len(mine) * len(seeds) - len(todo))
                 if not todo:
                     continue
                 bar.set_postfix_str(f"{base} {m}")
-                batch = len(fams) * len(seeds)
-                for t, r in zip(todo, solve_tasks(todo, meths[m], batch), strict=True):
-                    common.write_json_atomic(
-                        common.record_path(out, _group(t.family, m), t.seed), _record(t, m, r)
-                    )
+                for t, r in zip(todo, solve_tasks(todo, meths[m], len(mine) * len(seeds)), strict=True):
+                    path = common.record_path(out, _group(t.family, m), t.seed)
+                    common.write_json_atomic(path, _record(t, m, r))
                 bar.update(len(todo))
     fams = [f for _, fs in plan for f in fs]
     rows = summarise(out, fams, names, seeds)
+    rows = {f: r for f, r in rows.items() if r}
     md = markdown(rows, fams, names)
     common.write_json_atomic(out / "suite.json", {"settings": settings, "rows": rows})
     common.write_text_atomic(out / "suite.md", md)
