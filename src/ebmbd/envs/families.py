@@ -1,7 +1,8 @@
 """Procedurally generated task families: problems nobody tuned for.
 
-Each family is a function ``seed -> Task``: a problem (``ebmbd.TrajectoryProblem``
-or ``ebmbd.Problem``) plus the metadata needed to score a plan independently
+Each family is a function ``seed -> Task``: a problem in the solver's protocol
+(:class:`ObstacleTask` for 2D tasks, :class:`BallsTask` for black-box ones; both
+work with ``ebmbd.solve``) plus the metadata needed to score a plan independently
 (start, target, arrival threshold, obstacles, dynamics, cost form). Seeds are split
 in two halves: **even seeds are tune seeds, odd seeds are test seeds**
 (:func:`split_seeds`). Defaults may be chosen on tune seeds only and are reported
@@ -11,9 +12,9 @@ on test seeds.
 
 * obstacles are circles (cx, cy, r) and rotated boxes (cx, cy, half-width,
   half-height, angle), drawn from a NumPy generator seeded by the task seed in a
-  box around the start-target segment; start-target distance is uniform in [5, 12]
-  in a random direction, and the horizon is H = clip(round(2 d / 0.3), 40, 120)
-  (d the distance, 0.3 the step length of every dynamics);
+  box around the start-target segment; the start-target distance is uniform in the
+  family's range (within 5-12) in a random direction; each family has a fixed
+  horizon H (40-120), so all its tasks share one compiled solve (``SPECS_2D``);
 * "narrow" families put a wall of boxes across the segment with one gap of width
   0.55-0.8 (about two step lengths);
 * a draw is kept only if a breadth-first search on a 0.05 grid links start and
@@ -28,6 +29,9 @@ Dynamics (position p = x[:2], every speed bounded by 0.3 per step):
 * ``"double-integrator"``: (x, y, vx, vy), a = 0.06 tanh(u), v' = clip_norm(v + a, 0.3), p' = p + v';
 * ``"bicycle"``: kinematic bicycle (x, y, θ), v = 0.3 tanh(u₀), steering δ = 0.5 tanh(u₁),
   θ' = θ + v tan(δ) / 0.5, p' = p + v (cos θ', sin θ').
+
+Decisions y (H, 2) map to actions u = y / 5 for the point mass (the paper's scale)
+and u = y for the tanh-bounded dynamics (``ACTION_SCALES``).
 
 Costs on p (u the physical action):
 
@@ -87,7 +91,7 @@ class Task:
     Attributes:
         family: family name (with a scale suffix such as ``"/cost x10"`` for variants).
         seed: the task seed; ``split`` is ``"tune"`` (even) or ``"test"`` (odd).
-        problem: the ``TrajectoryProblem`` or ``Problem`` to solve.
+        problem: the :class:`ObstacleTask` or :class:`BallsTask` to solve.
         kind: ``"2d"`` (an obstacle task) or ``"blackbox"``.
         start, target: (2,) positions (2D tasks; None for black-box).
         threshold: arrival threshold on ‖p_H - p_r‖ (2D tasks; None for black-box).
