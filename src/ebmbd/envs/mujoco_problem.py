@@ -290,8 +290,12 @@ class MujocoProblem:
         velocity_limits: None, one number for every hinge/slide joint, or ``{joint: limit}``.
         constraint: ``s -> scalar or (K,)``, further entries computed in JAX.
         ctrl_map: ``"clip"`` (default), ``"tanh"`` or ``y (..., H, nu) -> u``.
+        constraint_scale: every entry g_k is multiplied by it (e.g. 100: distances in cm).
+            Feasibility does not change; the barrier's relaxation c_s is in these units, so it
+            sets how deep a sample may penetrate and stay alive (``EmergingBarrier.c_max``).
         extras: ``(s (dict of (H+1, dim)), qpos (H+1, nq), u (H, nu)) -> dict`` added to the
-            result's extras, e.g. ``{"success": ...}``.
+            result's extras. A ``"success"`` entry (the task's goal test) is and-ed with
+            g >= 0 at every control step, so ``res.success`` means reached without collision.
         backend_options: passed to the backend, e.g. ``{"nthread": 2}``.
         name: label used in reports.
     """
@@ -313,6 +317,7 @@ class MujocoProblem:
         velocity_limits=None,
         constraint: Callable | None = None,
         ctrl_map="clip",
+        constraint_scale: float = 1.0,
         extras: Callable | None = None,
         backend_options: dict | None = None,
         name: str = "mujoco",
@@ -330,6 +335,9 @@ class MujocoProblem:
                 raise TypeError(f"{nm} must be callable or None, got {type(fn).__name__}")
         if not (callable(ctrl_map) or ctrl_map in ("clip", "tanh")):
             raise ValueError(f"ctrl_map must be 'clip', 'tanh' or a callable y -> u, got {ctrl_map!r}")
+        if not (np.isfinite(constraint_scale) and constraint_scale > 0):
+            raise ValueError(f"constraint_scale must be a positive number, got {constraint_scale!r}")
+        self.constraint_scale = float(constraint_scale)
         if cutoff is not None and not (np.isfinite(cutoff) and cutoff > 0):
             raise ValueError(f"cutoff must be a positive distance in m, got {cutoff!r}")
 
@@ -573,7 +581,8 @@ class MujocoProblem:
             parts += list(jnp.moveaxis(user.reshape(*sens.shape[:-1], -1), -1, 0))
         if not parts:
             return jnp.zeros((*sens.shape[:-1], 0), sens.dtype)
-        return jnp.stack(parts, axis=-1)
+        g = jnp.stack(parts, axis=-1)
+        return g if self.constraint_scale == 1.0 else g * jnp.asarray(self.constraint_scale, g.dtype)
 
     def _controls(self, u: jnp.ndarray) -> jnp.ndarray:
         return u if self.frame_skip == 1 else jnp.repeat(u, self.frame_skip, axis=-2)
@@ -610,7 +619,11 @@ class MujocoProblem:
         sens, qpos = sens[0, ::f], qpos[0, ::f]
         out = {"actions": u, "states": qpos, "constraints": self.constraints_of(sens)}
         if self.extras_fn is not None:
-            out.update(self.extras_fn(self.sensors(sens), qpos, u))
+            extra = dict(self.extras_fn(self.sensors(sens), qpos, u))
+            if "success" in extra:  # a task's success also requires g >= 0 at every state
+                ok = jnp.all(out["constraints"] >= 0) if self.num_constraints else True
+                extra["success"] = jnp.asarray(extra["success"], bool) & ok
+            out.update(extra)
         return out
 
 
