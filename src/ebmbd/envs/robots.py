@@ -43,6 +43,15 @@ REACHER_POST = (0.041, 0.155, 0.025)  # x, y, radius (m): 0.16 m from the should
 REACHER_TOLERANCE = 0.02  # success: fingertip centre within 2 cm of the target
 
 
+# One entry: the post against the arm's three geoms. Distances in cm (constraint_scale), and
+# measured up to 3 cm (cutoff): the barrier acts only in a 3 cm band around the post.
+REACHER_OPTIONS = {
+    "clearance": [(["arm", "hand", "finger"], "post")],
+    "constraint_scale": 100.0,
+    "cutoff": 0.03,
+}
+
+
 def reacher_spec(post=REACHER_POST, target=REACHER_TARGET) -> mujoco.MjSpec:
     """dm_control's reacher with a ``post`` capsule and the ``target`` geom moved; a ``tip`` sensor added."""
     spec = mujoco.MjSpec.from_file(str(suite_xml("reacher")))
@@ -71,10 +80,12 @@ def reacher_post(horizon: int = 50, frame_skip: int = 2, backend: str = "mujoco"
     """Reach ``REACHER_TARGET`` with the fingertip without touching the post.
 
     J = Σ_t (‖p_t - r‖² + 0.01‖u_t‖²) + 50‖p_H - r‖², p the fingertip, in m and
-    (normalised) ctrl; x_0 the arm at rest along +x. Constraint: one entry, the
-    distance between the post and the arm's three geoms (``arm``, ``hand``,
-    ``finger``). Success: ‖p_H - r‖ < ``REACHER_TOLERANCE`` and g >= 0.
-    ``options`` go to :class:`MujocoProblem` (e.g. ``cutoff``, ``backend_options``).
+    (normalised) ctrl; x_0 the arm at rest along +x; each control is held for
+    ``frame_skip`` physics steps of 0.02 s (H = 50: 2 s). Constraint
+    (``REACHER_OPTIONS``): one entry, the distance between the post and the arm's
+    three geoms (``arm``, ``hand``, ``finger``) in cm. Success: ‖p_H - r‖ <
+    ``REACHER_TOLERANCE`` and g >= 0. ``options`` go to :class:`MujocoProblem` and
+    override ``REACHER_OPTIONS`` (``clearance=[]`` drops the post from the constraints).
     """
     target = jnp.asarray(REACHER_TARGET, jnp.float32)
 
@@ -91,12 +102,11 @@ def reacher_post(horizon: int = 50, frame_skip: int = 2, backend: str = "mujoco"
         frame_skip=frame_skip,
         stage_cost=lambda s, u: dist2(s) + 0.01 * jnp.sum(u**2),
         terminal_cost=lambda s: 50.0 * dist2(s),
-        clearance=[(["arm", "hand", "finger"], "post")],
         backend=backend,
         extras=extras,
         name="reacher_post",
-        **{"constraint_scale": 100.0, "cutoff": 0.03, **options},
+        **{**REACHER_OPTIONS, **options},
     )
 
 
-__all__ = ["reacher_post", "reacher_spec", "suite_xml", "EXTRA_HINT"]
+__all__ = ["reacher_post", "reacher_spec", "suite_xml", "EXTRA_HINT", "REACHER_OPTIONS"]

@@ -1,0 +1,66 @@
+"""dm_control's reacher must reach around a post: EB-MBD against MBD, with every plan rechecked.
+
+Needs ``pip install "ebmbd[robots]"``. For each method it solves seeds 0..N-1, then
+rechecks the returned qpos with ``mujoco.mj_geomDistance`` (independently of the
+solver's own distance sensors) and prints success, collisions and seconds per solve.
+``--ignore-post`` solves MBD on the same task without the clearance entry, to show
+that the unconstrained plan goes through the post.
+
+    python examples/reacher_post.py --seeds 20 --samples 128 --steps 50
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+import ebmbd
+from ebmbd.envs import robots
+from ebmbd.envs.mujoco_problem import geom_distances
+
+PAIRS = [("arm", "post"), ("hand", "post"), ("finger", "post")]
+
+
+def report(name: str, problem, res, recheck_model) -> dict:
+    d = np.array([geom_distances(recheck_model, s, PAIRS).min() for s in np.asarray(res.states)])
+    row = {
+        "method": name,
+        "seeds": len(d),
+        "success_pct": 100.0 * float(np.mean(res.success)),
+        "collisions": int(np.sum(d < 0)),
+        "min_distance_m": float(d.min()),
+        "mean_final_distance_m": float(np.mean(res.extras["final_distance"])),
+        "s_per_solve": float(np.mean(res.runtime_s)),
+        "compile_s": float(res.compile_s),
+    }
+    print(row, flush=True)
+    return row
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--samples", type=int, default=128)
+    ap.add_argument("--steps", type=int, default=50)
+    ap.add_argument("--methods", default="eb-mbd,mbd", help="comma-separated: eb-mbd, mbd")
+    ap.add_argument("--ignore-post", action="store_true", help="also solve MBD without the clearance entry")
+    args = ap.parse_args()
+    problem = robots.reacher_post()
+    seeds = range(args.seeds)
+    budget = dict(num_samples=args.samples, num_steps=args.steps)
+    methods = {"eb-mbd": ebmbd.EBMBD(**budget), "mbd": ebmbd.MBD(**budget)}
+    for name in [m.strip() for m in args.methods.split(",") if m.strip()]:
+        t0 = time.perf_counter()
+        res = ebmbd.solve_batch(problem, methods[name], seeds=seeds)
+        report(name, problem, res, problem.model)
+        print(f"  wall {time.perf_counter() - t0:.0f} s", flush=True)
+    if args.ignore_post:
+        free = robots.reacher_post(clearance=[])
+        res = ebmbd.solve_batch(free, methods["mbd"], seeds=seeds)
+        report("mbd, post ignored", free, res, problem.model)
+
+
+if __name__ == "__main__":
+    main()

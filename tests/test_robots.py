@@ -1,0 +1,77 @@
+"""Example tasks on dm_control's MJCF (``ebmbd.envs.robots``): truly constrained, rechecked by MuJoCo."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+import ebmbd
+from ebmbd.envs.mujoco_problem import geom_distances
+
+if importlib.util.find_spec("dm_control") is None:
+    pytest.skip('dm_control is not installed: pip install "ebmbd[robots]"', allow_module_level=True)
+
+from ebmbd.envs import robots  # noqa: E402
+
+PAIRS = [("arm", "post"), ("hand", "post"), ("finger", "post")]
+
+
+@pytest.fixture(scope="module")
+def reacher():
+    return robots.reacher_post()
+
+
+def _ik(target):
+    """Shoulder and wrist angles that put the reacher's fingertip (0.12 + 0.12 m links) at ``target``."""
+    x, y = target
+    a = b = 0.12
+    c = (x * x + y * y - a * a - b * b) / (2 * a * b)
+    wrist = np.arccos(np.clip(c, -1, 1))
+    shoulder = np.arctan2(y, x) - np.arctan2(b * np.sin(wrist), a + b * np.cos(wrist))
+    return shoulder, wrist
+
+
+def test_the_post_blocks_the_short_way(reacher):
+    """Turning the shoulder the short way (counter-clockwise) to the target's pose goes through the post."""
+    m = reacher.model
+    shoulder, wrist = _ik(robots.REACHER_TARGET)
+    d = mujoco.MjData(m)
+    d.qpos[:] = [shoulder, wrist]
+    mujoco.mj_kinematics(m, d)
+    np.testing.assert_allclose(d.geom("finger").xpos[:2], robots.REACHER_TARGET, atol=1e-6)
+    assert 0 < shoulder < np.pi  # the target pose is reached counter-clockwise from x_0 = 0
+    for w in (0.0, wrist):  # arm stretched, or already in the target's elbow pose
+        path = np.stack([np.linspace(0.0, shoulder, 60), np.full(60, w)], axis=1)
+        assert geom_distances(m, path, PAIRS).min() < 0
+    path = np.stack([np.linspace(0.0, shoulder - 2 * np.pi, 60), np.linspace(0.0, wrist, 60)], axis=1)
+    assert geom_distances(m, path, PAIRS).min() > 0  # the long way round is free
+
+
+def test_reacher_problem_layout(reacher):
+    assert reacher.decision_shape == (50, 2)
+    assert reacher.num_constraints == 1 and reacher.frame_skip == 2
+    assert "tip" in reacher.sensor_names
+
+
+def test_reacher_solve_is_rechecked_by_mj_geomDistance(reacher):
+    res = ebmbd.solve(reacher, ebmbd.EBMBD(num_samples=64, num_steps=20), seed=0)
+    lo, hi = reacher.model.actuator_ctrlrange.T
+    assert res.actions.shape == (50, 2) and np.all(res.actions >= lo) and np.all(res.actions <= hi)
+    assert res.states.shape == (51, reacher.model.nq)
+    d = geom_distances(reacher.model, res.states, PAIRS).min()
+    assert bool(res.feasible) == (d >= 0)
+    # the solver's margin (in cm, capped at the 3 cm cutoff) is MuJoCo's distance on the control steps
+    # or smaller (it also covers the physics steps in between)
+    assert float(res.margin) <= 100 * min(d, 0.03) + 1e-3
+    reached = float(np.linalg.norm(res.extras["tip"][-1, :2] - np.asarray(robots.REACHER_TARGET)))
+    assert bool(res.success) == (reached < robots.REACHER_TOLERANCE and d >= 0)
+
+
+def test_missing_extra_message():
+    with pytest.raises(ImportError, match="no suite model"):
+        robots.suite_xml("no_such_model")
+    assert jnp.asarray(robots.REACHER_TARGET).shape == (2,)
