@@ -19,7 +19,7 @@ ARM_XML = """
   <worldbody>
     <geom name="post" type="capsule" size="0.03 0.1" pos="0.2 0.1 0"/>
     <geom name="floor" type="plane" size="1 1 0.1" pos="0 0 -0.2"/>
-    <geom name="floor2" type="plane" size="1 1 0.1" pos="0 0 -0.3"/>
+    <body name="shelf" pos="0 0 -0.3"><geom name="floor2" type="plane" size="1 1 0.1"/></body>
     <body name="upper">
       <joint name="shoulder" type="hinge" axis="0 0 1" damping="0.05"/>
       <geom name="upper" type="capsule" fromto="0 0 0 0.15 0 0" size="0.01"/>

@@ -79,13 +79,15 @@ def reacher_spec(post=REACHER_POST, target=REACHER_TARGET) -> mujoco.MjSpec:
 def reacher_post(horizon: int = 50, frame_skip: int = 2, backend: str = "mujoco", **options) -> MujocoProblem:
     """Reach ``REACHER_TARGET`` with the fingertip without touching the post.
 
-    J = Σ_t (‖p_t - r‖² + 0.01‖u_t‖²) + 50‖p_H - r‖², p the fingertip, in m and
+    J = Σ_t (0.1‖p_t - r‖² + 0.001‖u_t‖²) + 50‖p_H - r‖², p the fingertip, in m and
     (normalised) ctrl; x_0 the arm at rest along +x; each control is held for
     ``frame_skip`` physics steps of 0.02 s (H = 50: 2 s). Constraint
     (``REACHER_OPTIONS``): one entry, the distance between the post and the arm's
     three geoms (``arm``, ``hand``, ``finger``) in cm. Success: ‖p_H - r‖ <
     ``REACHER_TOLERANCE`` and g >= 0. ``options`` go to :class:`MujocoProblem` and
     override ``REACHER_OPTIONS`` (``clearance=[]`` drops the post from the constraints).
+    The terminal term dominates, so the long way round (free, about 190 degrees)
+    costs less than stopping at the post on the short way.
     """
     target = jnp.asarray(REACHER_TARGET, jnp.float32)
 
@@ -100,7 +102,7 @@ def reacher_post(horizon: int = 50, frame_skip: int = 2, backend: str = "mujoco"
         reacher_spec(),
         horizon=horizon,
         frame_skip=frame_skip,
-        stage_cost=lambda s, u: dist2(s) + 0.01 * jnp.sum(u**2),
+        stage_cost=lambda s, u: 0.1 * dist2(s) + 0.001 * jnp.sum(u**2),
         terminal_cost=lambda s: 50.0 * dist2(s),
         backend=backend,
         extras=extras,
