@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
@@ -253,7 +254,13 @@ def test_uvms_generic_clearances_agree_on_random_rollouts(uvms_three):
     np.testing.assert_allclose(g_mj[out], g_hand[out], atol=2e-5)
     np.testing.assert_array_equal(g_mj.min(axis=(1, 2)) >= 0, g_hand.min(axis=(1, 2)) >= 0)
     assert 0 < np.mean(g_hand.min(axis=(1, 2)) >= 0) < 1  # both kinds of rollout are present
-    ev = [p.evaluate(y) for p in uvms_three]
+
+
+@pytest.mark.slow
+def test_uvms_generic_evaluate_equals_the_hand_written(uvms_three):
+    """J agrees on all three paths; the generic analytic g equals the hand-written g."""
+    y = jnp.asarray(np.random.default_rng(1).normal(size=(16, 34, 11)), jnp.float32)
+    ev = [jax.jit(p.evaluate)(y) for p in uvms_three]
     for e in ev[1:]:
         np.testing.assert_allclose(e.cost, ev[0].cost, rtol=1e-5)
     np.testing.assert_allclose(ev[2].constraints, ev[0].constraints, atol=1e-5)
