@@ -371,7 +371,7 @@ def add_episode_arguments(p: argparse.ArgumentParser) -> None:
         p.add_argument("--" + k.replace("_", "-"), type=float if k == "margin" else int, default=None)
     p.add_argument("--realtime", action="store_true", help="delay each plan by its wall time")
     p.add_argument("--video", help="UVMS: write a GIF (or .mp4) of the executed episode here")
-    p.add_argument("--plot", help="write a PNG of the clearance over time (and the path, 2D) here")
+    p.add_argument("--plot", help="write a PNG of the true clearance over time here")
     p.add_argument("--log", help="write the per-tick log as JSON here")
 
 
