@@ -185,6 +185,7 @@ def episode(cfg: dict, name: str, seed: int, progress=None) -> tuple[dict, dict,
     # compile every piece first (cached per process), on the true state: timings exclude compilation
     if cfg["task"] == "uvms":
         ctl.compile((plant.data.qpos.copy(), plant.data.qvel.copy()))
+        plant.clearance(), plant.wrist_inside()  # the plant's true-clearance check, compiled once
     else:
         ctl.compile(plant.state())
     ep = ctl.run(plant, cfg["episode_steps"], seed=seed, progress=progress)
