@@ -135,6 +135,7 @@ SMALL = ["--task", "2d", "--seeds", "3", "--methods", "eb-mbd", "--samples", "32
 SMALL += ["--warm-steps", "4", "--horizon", "15", "--episode-steps", "30", "--replan-every", "5"]
 
 
+@pytest.mark.slow
 def test_killed_reproduce_mpc_resumes_with_identical_records(tmp_path):
     killed, fresh = tmp_path / "killed", tmp_path / "fresh"
     cmd, env = _cli("--out", str(killed), *SMALL)
