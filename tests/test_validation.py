@@ -205,7 +205,7 @@ def test_barrier_none_final_hardness_is_still_allowed():
             ebmbd.MBD,
             dict(temperature=1e-300),
             ValueError,
-            r"temperature must be a positive finite number between",
+            r"temperature must be a positive finite number, got 1e-300 \(between",
         ),
         (ebmbd.MBD, dict(num_samples="5"), ValueError, r"num_samples must be a positive integer, got '5'"),
     ],

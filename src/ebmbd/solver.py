@@ -229,7 +229,7 @@ def _check(problem, method) -> None:
 
 def _seed_int(seed) -> int:
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
-        raise TypeError(f"seeds must be integers, got {type(seed).__name__} {seed!r}")
+        raise TypeError(f"seeds must be integers, got {seed!r}")
     if not 0 <= int(seed) < 2**32:
         raise ValueError(f"seeds must be in [0, 2**32), got {seed}")
     return int(seed)

@@ -82,7 +82,7 @@ def parse_names(text: str, allowed: Sequence[str], flag: str) -> list[str]:
     names = [t.strip() for t in str(text).split(",") if t.strip()]
     bad = [t for t in names if t not in allowed]
     if bad or not names:
-        what = f"unknown {flag} {bad}" if bad else f"empty {flag} {text!r}"
+        what = f"unknown {flag.lstrip('-').rstrip('s')}(s) {bad}" if bad else f"empty {flag} {text!r}"
         raise ValueError(f"{what}; choose from {', '.join(allowed)}")
     return names
 

@@ -69,8 +69,8 @@ def positive_float(name: str, value) -> None:
     tiny, big = _float_limits()
     if not (math.isfinite(v) and tiny <= v <= big):
         raise ValueError(
-            f"{name} must be a positive finite number between {tiny:.3g} and {big:.3g} "
-            f"({jnp.result_type(float).name}), got {value!r}"
+            f"{name} must be a positive finite number, got {value!r} (between {tiny:.3g} and {big:.3g} "
+            f"in {jnp.result_type(float).name})"
         )
 
 
