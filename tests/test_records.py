@@ -99,13 +99,19 @@ def test_resume_refuses_records_made_under_other_settings_and_names_the_setting(
             run.pending("field__mbd", [0], {**SETTINGS, "batch": 4})
 
 
-def test_comparison_resume_with_another_field_seed_is_refused(tmp_path, capsys):
+def test_comparison_resume_with_another_field_seed_is_refused(tmp_path):
+    """The settings `reproduce comparison` fingerprints hold the field seed: field 0's record is
+    refused for field 1 (before, field 0's cost was reported under field 1)."""
     from ebmbd.experiments import comparison
 
     a = comparison.settings("field", "mbd", [0], 25, field_seed=0)
     b = comparison.settings("field", "mbd", [0], 25, field_seed=1)
-    assert common.fingerprint(a) != common.fingerprint(b)
-    assert a["problem"]["field_seed"] == 0 and b["problem"]["field_seed"] == 1
+    with common.open_run(tmp_path / "o", "comparison") as run:
+        run.write("field__mbd", 0, a, {"task": "field", "method": "mbd", "seed": 0, "cost": 1.0})
+    with common.open_run(tmp_path / "o", "comparison", resume=True) as run:
+        assert run.pending("field__mbd", [0], a) == []
+        with pytest.raises(common.StaleRecordError, match=r"problem.field_seed was 0, now 1"):
+            run.pending("field__mbd", [0], b)
 
 
 def test_table2_settings_cover_samples_and_steps():
