@@ -52,7 +52,8 @@ def test_hardness_constant_or_linear_decay():
 def test_progress_endpoints():
     assert float(progress(0, 50)) == 0.0
     assert float(progress(49, 50)) == 1.0
-    assert float(progress(0, 1)) == 0.0
+    # one step is both the first and the last: progress 1, so offsets reach 0 (c_0 = 0)
+    assert float(progress(0, 1)) == 1.0
 
 
 def test_barrier_value_inside_at_and_beyond_the_boundary():
