@@ -163,22 +163,23 @@ def test_comparison_command_small(tmp_path):
 
 
 def test_comparison_summary_counts_ipopt_statuses(tmp_path):
-    from ebmbd.experiments import common, comparison
+    from ebmbd.experiments import comparison
 
-    out = common.prepare_out_dir(tmp_path / "s")
     group = comparison.group_name("2d-r0.8", "direct-nlp")
+    recs = []
     for seed, (status, feasible) in enumerate(
         [("Solve_Succeeded", True), ("Maximum_Iterations_Exceeded", False)]
     ):
-        rec = {
-            "cost": 200.0 + seed,
-            "margin": 0.01 if feasible else -0.1,
-            "feasible": feasible,
-            "runtime_s": 1.0,
-            "ipopt_status": status,
-        }
-        common.write_json_atomic(common.record_path(out, group, seed), rec)
-    rows = comparison.summarise(out, {("2d-r0.8", "direct-nlp"): [0, 1]})
+        recs.append(
+            {
+                "cost": 200.0 + seed,
+                "margin": 0.01 if feasible else -0.1,
+                "feasible": feasible,
+                "runtime_s": 1.0,
+                "ipopt_status": status,
+            }
+        )
+    rows = comparison.summarise({group: recs}, {("2d-r0.8", "direct-nlp"): [0, 1]})
     r = rows["2d-r0.8"]["direct-nlp"]
     assert r["ipopt_status"] == {"Maximum_Iterations_Exceeded": 1, "Solve_Succeeded": 1}
     assert r["feasible_pct"] == 50.0 and r["mean_cost"] == 200.5 and r["mean_cost_feasible"] == 200.0
