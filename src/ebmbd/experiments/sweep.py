@@ -8,7 +8,8 @@ Built in:
 * ``random-field``: random circle fields (:func:`ebmbd.envs.random_field.problem`, point
   dynamics); tune tasks: field seeds 0-9, solve seeds 0-3.
 * ``random-field-unicycle``: the same fields with unicycle dynamics.
-* ``uvms``: the UVMS task (one task); tune seeds 50-69 (``reproduce table2`` reports 0-49).
+* ``uvms``: the UVMS task (one task); tune seeds 50-69 (``reproduce table2`` reports 0-49);
+  methods ``uvms.methods()`` and ``eb-mbd-adaptive`` (its EB-MBD with ``AdaptiveBarrier()``).
 
 A trial is one setting: the base method (``--method``) with every ``--param PATH=V1,V2,...``
 replaced (``PATH`` a field of the method, or of its barrier: ``barrier.kappa``); it solves every
@@ -90,9 +91,13 @@ def _uvms_problem(task_seed: int):
 
 
 def _uvms_methods() -> dict:
+    """Table II's methods, and its EB-MBD with :class:`~ebmbd.barriers.AdaptiveBarrier` defaults."""
+    from ebmbd.barriers import AdaptiveBarrier
     from ebmbd.envs import uvms
 
-    return uvms.methods()
+    methods = uvms.methods()
+    methods["eb-mbd-adaptive"] = dataclasses.replace(methods["eb-mbd"], barrier=AdaptiveBarrier())
+    return methods
 
 
 FAMILIES: dict[str, Family] = {}
