@@ -114,7 +114,11 @@ def test_executor_ray_without_ray_says_how_to_install_it(tmp_path, monkeypatch, 
 
 @pytest.mark.parametrize(
     "flags, message",
-    [(["--max-retries", "-1"], "--max-retries"), (["--task-cpus", "0"], "--task-cpus")],
+    [
+        (["--max-retries", "-1"], "--max-retries"),
+        (["--task-cpus", "0"], "--task-cpus"),
+        (["--address", "10.0.0.1:6379"], "--address applies to --executor ray"),
+    ],
 )
 def test_bad_executor_flags_are_refused_before_anything_runs(tmp_path, capsys, flags, message):
     assert cli([*SMALL, "--out", str(tmp_path / "o"), *flags]) == 2

@@ -140,6 +140,9 @@ def from_args(args: Any) -> Executor:
             task_gpus=getattr(args, "task_gpus", 0.0),
             max_retries=getattr(args, "max_retries", 3),
         )
+    if ex.kind == "local" and (ex.address or ex.num_cpus is not None):
+        flag = "--address" if ex.address else "--num-cpus"
+        raise ValueError(f"{flag} applies to --executor ray only; add --executor ray or drop {flag}")
     if ex.kind == "ray":
         import_ray()
         if ex.num_cpus is not None and _address(ex):
