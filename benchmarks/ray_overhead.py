@@ -4,9 +4,9 @@
     python benchmarks/ray_overhead.py --table1 8 --table2 4 --num-cpus 2
 
 Runs each reproduction twice in this process on a fresh ``--out``: locally, then as Ray tasks on
-a local Ray instance of ``--num-cpus`` CPUs (started before timing; its start-up time is printed
-separately; its workers run at this process's priority, as ``ebmbd``'s own local instance's do).
-Both runs compile from scratch (the Ray workers have no compilation cache), use the
+the local Ray instance ``--executor ray`` starts (:func:`ebmbd.experiments.executor.ensure_ray`,
+``--num-cpus`` CPUs), started before timing (its start-up time is printed separately). Both runs
+compile from scratch (the workers share a compilation cache among themselves only), use the
 same chunks and give the same records (checked, runtimes aside). Prints each wall time and the
 ratio ray / local. Table I: MBD and EB-MBD, ``--table1`` seeds, chunks of ``--table1-chunk``.
 Table II (fast): ``uvms.methods()``'s budget, ``--table2`` seeds, chunks of 2, ``--no-extras``.
@@ -55,15 +55,11 @@ def main() -> None:
     import ray
 
     from ebmbd.cli import main as cli
+    from ebmbd.experiments import executor
 
-    os.environ.setdefault("RAY_worker_niceness", "0")  # as executor.ensure_ray: workers at our priority
     t0 = time.perf_counter()
-    ray.init(
-        num_cpus=a.num_cpus or os.cpu_count(),
-        include_dashboard=False,
-        log_to_driver=False,
-        runtime_env={"env_vars": {"JAX_PLATFORMS": "cpu"}},
-    )
+    # the local instance `--executor ray` itself starts (workers at this priority, shared JAX cache)
+    executor.ensure_ray(executor.Executor("ray", num_cpus=a.num_cpus or os.cpu_count()))
     print(f"Ray start-up: {time.perf_counter() - t0:.1f} s ({ray.cluster_resources().get('CPU')} CPUs)")
     root = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="ray-overhead-"))
     runs = []
@@ -86,6 +82,7 @@ def main() -> None:
         local = _time(cli, [*argv, "--out", str(d / "local")])
         remote = _time(cli, [*argv, "--out", str(d / "ray"), "--executor", "ray"])
         rows.append((name, local, remote, _same(d / "local", d / "ray")))
+        print(f"{name}: local {local:.1f} s, ray {remote:.1f} s, ratio {remote / local:.2f}", flush=True)
     print("\n| Run | local s | ray s | ray / local | same records |\n|---|---|---|---|---|")
     for name, local, remote, same in rows:
         print(f"| {name} | {local:.1f} | {remote:.1f} | {remote / local:.2f} | {same} |")

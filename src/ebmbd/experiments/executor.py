@@ -23,7 +23,10 @@ Ray is found at ``--address``, else ``RAY_ADDRESS``, else a local instance is st
 ``--num-cpus`` CPUs (default ``os.cpu_count()``), whose workers run at the driver's priority
 (Ray's default is nice 15). A worker builds each problem once (from a
 picklable factory if the job gives one, else from the pickled problem) and keeps it, so its
-compiled solves are reused across chunks. With ``--task-gpus 0`` workers run JAX on the CPU.
+compiled solves are reused across chunks; the workers of a local instance also share a JAX
+compilation cache (a temporary directory, unless ``JAX_COMPILATION_CACHE_DIR`` is set), and the
+first chunks of the jobs are submitted round robin so that workers compile different solves at
+once. With ``--task-gpus 0`` workers run JAX on the CPU.
 """
 
 from __future__ import annotations
@@ -182,11 +185,25 @@ def ensure_ray(ex: Executor):
         ray.init(address=address, **kwargs)
     else:
         os.environ.pop("RAY_ADDRESS", None)
+        if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+            # the workers of one machine share their compiled solves (the same executables)
+            env["JAX_COMPILATION_CACHE_DIR"] = _local_cache_dir()
+            kwargs["runtime_env"] = {"env_vars": env}
         # Ray runs workers at nice 15 by default; at the driver's priority a local run on a
         # shared machine gets the share of the CPU a local --executor local run gets
         os.environ.setdefault("RAY_worker_niceness", "0")
         ray.init(num_cpus=ex.num_cpus or os.cpu_count() or 1, **kwargs)
     return ray
+
+
+def _local_cache_dir() -> str:
+    import atexit
+    import shutil
+    import tempfile
+
+    path = tempfile.mkdtemp(prefix="ebmbd-jax-cache-")
+    atexit.register(shutil.rmtree, path, ignore_errors=True)
+    return path
 
 
 # -- the worker side -----------------------------------------------------------------------------
@@ -323,13 +340,14 @@ def _run_ray(run: common.Run, jobs: Sequence[Job], ex: Executor, bar) -> None:
     )
     sources = _Sources(ray)
     pending: dict[Any, tuple[Job, list[int]]] = {}
-    for job in jobs:
-        token, src = sources(job)
-        for part in common.chunks(list(job.seeds), job.size):
-            if not 0 < len(part) <= job.size:
-                raise ValueError(f"a chunk holds 1 to size={job.size} seeds, got {len(part)}")
-            ref = task.remote(token, src, job.method, part, job.size, job.diagnostics)
-            pending[ref] = (job, part)
+    parts = [(job, sources(job), common.chunks(list(job.seeds), job.size)) for job in jobs]
+    # round robin over the jobs: the first chunks of different methods start together, so the
+    # workers compile different solves at once and later chunks find them compiled
+    for k in range(max(len(p) for _, _, p in parts)):
+        for job, (token, src), chunks in parts:
+            if k < len(chunks):
+                ref = task.remote(token, src, job.method, chunks[k], job.size, job.diagnostics)
+                pending[ref] = (job, chunks[k])
     try:
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
