@@ -21,11 +21,14 @@ def miss(s):
 
 
 problem = ebmbd.MujocoProblem(
-    spec, horizon=50, frame_skip=2,
+    spec,
+    horizon=50,
+    frame_skip=2,
     stage_cost=lambda s, u: miss(s) + 0.01 * jnp.sum(u**2),
     terminal_cost=lambda s: 50 * miss(s),
     clearance=[(["arm", "hand", "finger"], "post")],  # must not touch: MuJoCo's own distance
-    constraint_scale=100.0, cutoff=0.03,  # g in cm, measured up to 3 cm from the post
+    constraint_scale=100.0,
+    cutoff=0.03,  # g in cm, measured up to 3 cm from the post
 )
 res = ebmbd.solve(problem, ebmbd.EBMBD(num_samples=128, num_steps=50), seed=0)
 print(res.feasible, res.margin, res.states.shape, res.actions.shape)  # (51, 2) qpos, (50, 2) ctrl

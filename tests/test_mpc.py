@@ -63,7 +63,7 @@ def test_warm_start_runs_the_tail_of_the_schedule():
 @pytest.mark.slow
 @pytest.mark.xfail(
     reason="measured: warm replans use 29 % of the cold evaluations but reach 2 of 3 seeds against 3 of 3",
-    strict=False,
+    strict=True,
 )
 def test_warm_start_is_cheaper_than_cold_at_equal_or_better_success():
     """Closed loop on the moving-obstacle 2D task with a drift: warm replans cost fewer sample

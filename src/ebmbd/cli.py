@@ -212,7 +212,6 @@ def build_parser() -> argparse.ArgumentParser:
     add_episode_arguments(m)
     m.set_defaults(func=_mpc)
 
-
     from ebmbd.experiments import sweep as _sweep
 
     sw = sub.add_parser("sweep", help=(_sweep.__doc__ or "").strip().splitlines()[0].split(": ", 1)[-1])
