@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import mujoco
 
 import ebmbd
-from ebmbd.envs.robots import suite_xml  # dm_control's reacher.xml: pip install "ebmbd[robots]"
+from ebmbd.envs.robots import suite_xml  # dm_control's MJCF files
 
 spec = mujoco.MjSpec.from_file(str(suite_xml("reacher")))  # any MJCF file works
 spec.worldbody.add_geom(  # an obstacle, added without editing the file

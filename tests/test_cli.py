@@ -140,6 +140,7 @@ def test_out_directory_resume_keeps_and_force_clears_records(tmp_path):
     assert not rec.exists()
 
 
+@pytest.mark.slow
 def test_demo_force_overwrites(capsys, tmp_path, small_2d_task):
     old = tmp_path / "demo.png"
     old.write_bytes(b"old")

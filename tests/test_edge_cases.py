@@ -60,13 +60,16 @@ def test_a_constraint_that_never_binds_gives_eb_mbd_the_mbd_answer(cname):
     mbd = ebmbd.solve(problem, ebmbd.MBD(**SIZE), seed=3)
     assert mbd.feasible and mbd.status == 0
     for bname, barrier in BARRIERS.items():
-        eb = ebmbd.solve(problem, ebmbd.EBMBD(**SIZE, barrier=barrier), seed=3)
+        # MBD's own temperature and output rule, so that only the barrier differs
+        same = dict(temperature=0.01, fallback_window=0.1, output_rule="iterate")
+        eb = ebmbd.solve(problem, ebmbd.EBMBD(**SIZE, **same, barrier=barrier), seed=3)
         assert eb.status == 0 and bool(eb.feasible), (bname, eb.message)
         np.testing.assert_array_equal(eb.decision, mbd.decision, err_msg=f"{cname}, {bname}")
         assert float(eb.cost) == float(mbd.cost)
         assert float(np.min(eb.history.alive_fraction)) == 1.0, "no sample may die of a non-binding g"
 
 
+@pytest.mark.slow
 def test_an_inf_entry_beside_a_real_constraint_changes_nothing():
     real = point_problem(lambda x: 1.5 - x[1], horizon=8)
     padded = point_problem(lambda x: jnp.stack([1.5 - x[1], jnp.inf]), horizon=8)

@@ -32,6 +32,7 @@ def kappa_run(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_kappa_sweep_trend(kappa_run):
     """Large κ: barely any dead sample until late, then every sample dead at the end; small κ:
     dead and violating samples early like MBD, and a worse final cost."""

@@ -59,7 +59,9 @@ def _kwargs(cls):
     return st.dictionaries(st.sampled_from(names), values, max_size=3)
 
 
-FUZZ = settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+FUZZ = settings(
+    max_examples=30, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+)
 
 
 @pytest.mark.parametrize("cls", CONSTRUCTORS, ids=lambda c: c.__name__)
@@ -175,7 +177,7 @@ METHODS = {
 }
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=25, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(
     st.one_of(st.sampled_from(sorted(PROBLEMS)), VALUES),
     st.one_of(st.sampled_from(sorted(METHODS)), VALUES),

@@ -277,6 +277,7 @@ def test_uvms_generic_outputs(uvms_three):
         uvms.problem(clearance="sdf")
 
 
+@pytest.mark.slow
 def test_mjx_backend_takes_qvel0():
     p = ebmbd.MujocoProblem(
         _spec(),

@@ -121,6 +121,7 @@ def methods(draw, num_samples=12, num_steps=6, projection=True):
     horizon=st.integers(2, 8),
     method=methods(),
 )
+@pytest.mark.slow
 def test_feasible_is_honest_on_random_circle_fields(circles, start, target, horizon, method):
     name, m = method
     p = obstacles2d.problem(circles=circles, start=start, target=target, horizon=horizon)
@@ -440,6 +441,7 @@ def _workers(tmp_path: Path, seed: int, modes: list[str]) -> list[dict[str, np.n
 
 @examples(default=1, long=5)
 @given(seed=st.integers(0, 2**31 - 1))
+@pytest.mark.slow
 def test_cross_process_bit_identical_and_float64_agrees(tmp_path_factory, seed):
     tmp_path = tmp_path_factory.mktemp("workers")
     a, wide = _workers(tmp_path, seed, ["float32", "float64"])

@@ -217,6 +217,7 @@ def local_sweep(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_sweep_over_four_barrier_settings_writes_its_table(local_sweep):
     data = json.loads((local_sweep / "sweep.json").read_text())
     assert [t["setting"]["barrier.mu"] for t in data["trials"]] == [0.1, 1, 10, 100]

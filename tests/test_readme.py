@@ -52,9 +52,19 @@ def test_readme_is_short_and_has_no_dates_or_issue_numbers():
 
 
 def test_readme_links_to_existing_pages():
-    """Every relative link resolves, except the pages the other result sections add."""
-    pending = {"docs/reliability.md", "docs/suite.md", "docs/mujoco.md", "docs/mpc.md"}
+    """Every relative link resolves."""
     for target in re.findall(r"\]\(([^)#]+)\)", README):
-        if target.startswith("http") or target in pending:
+        if target.startswith("http"):
             continue
         assert (ROOT / target).exists(), target
+
+
+def test_readme_robot_block_is_the_example_script():
+    """The "Your own robot" block is examples/your_own_robot.py, which tests/test_robots.py runs."""
+    section = README[README.index("## Your own robot") : README.index("## Your own method")]
+    block = re.findall(r"```python\n(.*?)```", section, flags=re.S)
+    assert len(block) == 1
+    assert len([line for line in block[0].splitlines() if line.strip()]) <= 30
+    script = (ROOT / "examples" / "your_own_robot.py").read_text()
+    code = script.split('"""', 2)[2].strip() if script.startswith('"""') else script.strip()
+    assert block[0].strip() == code

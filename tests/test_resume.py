@@ -93,6 +93,7 @@ def _strip_runtimes(obj):
     return obj
 
 
+@pytest.mark.slow
 def test_table1_kill_and_resume_gives_the_same_table(tmp_path, capsys):
     from ebmbd import cli
 

@@ -75,3 +75,14 @@ def test_missing_extra_message():
     with pytest.raises(ImportError, match="no suite model"):
         robots.suite_xml("no_such_model")
     assert jnp.asarray(robots.REACHER_TARGET).shape == (2,)
+
+
+def test_the_readme_robot_example_runs(capsys):
+    """examples/your_own_robot.py (the README's "Your own robot" block) runs as written."""
+    import runpy
+    from pathlib import Path
+
+    ns = runpy.run_path(str(Path(__file__).resolve().parents[1] / "examples" / "your_own_robot.py"))
+    res = ns["res"]
+    assert capsys.readouterr().out.strip().endswith("(51, 2) (50, 2)")
+    assert bool(res.feasible) == bool(float(res.margin) >= 0 and np.isfinite(float(res.cost)))

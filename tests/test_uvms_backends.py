@@ -87,6 +87,7 @@ def test_native_matches_a_plain_mj_step_loop(native):
     np.testing.assert_allclose(qpos[0, -1], d.qpos, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_evaluate_matches_the_task_functions(native):
     """The solver's batch evaluator equals cost and g computed from the rollout, and handles extra axes."""
     y = _decisions(4, STEPS_1S, seed=1)
@@ -126,6 +127,7 @@ def test_actions_are_scaled_and_clipped(native):
     np.testing.assert_allclose(u[1], [51.5] * 8 + [1.0] * 3)
 
 
+@pytest.mark.slow
 def test_native_and_mjx_agree_over_one_second(native, mjx_problem):
     """Same controls, both backends: wrist positions agree to 1e-4 m over 1 s; so do J and g."""
     y = _decisions(3, STEPS_1S, seed=2)
@@ -145,6 +147,7 @@ def test_native_and_mjx_agree_over_one_second(native, mjx_problem):
     np.testing.assert_allclose(task.clearance(sens_j, geo), task.clearance(sens_n, geo), atol=1e-4)
 
 
+@pytest.mark.slow
 def test_solve_batch_native_short_horizon():
     p = uvms.problem(horizon=8)
     method = ebmbd.EBMBD(

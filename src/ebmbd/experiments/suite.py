@@ -44,15 +44,13 @@ LABELS = {
 
 def methods(num_samples: int, num_steps: int) -> dict:
     """The suite's methods at ``num_samples`` x ``num_steps``; ``"eb-mbd"`` is ``EBMBD`` with its defaults."""
-    from ebmbd.barriers import EmergingBarrier
     from ebmbd.methods import CEM, EBMBD, MBD, MPPI
+    from ebmbd.presets import PAPER_2D_BARRIER
 
     size = dict(num_samples=num_samples, num_steps=num_steps)
     return {
         "mbd": MBD(**size, temperature=0.01),
-        "eb-mbd-paper": EBMBD(
-            **size, temperature=0.01, barrier=EmergingBarrier(c_max=0.8, kappa=0.31, mu=1.0)
-        ),
+        "eb-mbd-paper": EBMBD(**size, temperature=0.01, barrier=PAPER_2D_BARRIER),
         "eb-mbd": EBMBD(**size),
         "mppi": MPPI(**size),
         "cem": CEM(**size),

@@ -92,7 +92,8 @@ def _check_fields(method) -> None:
     for f in dataclasses.fields(method):
         value = getattr(method, f.name)
         is_float = isinstance(f.default, float) or "float" in str(f.type)
-        if is_float and not (value is None and f.default is None):
+        named_option = isinstance(value, str) and "str" in str(f.type)  # e.g. temperature="auto"
+        if is_float and not named_option and not (value is None and f.default is None):
             real_number(f.name, value)
     try:
         hash(method)

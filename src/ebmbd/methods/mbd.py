@@ -238,9 +238,9 @@ class EBMBD(MBD):
     """Emerging-Barrier MBD (paper Algorithm 1): MBD on Ĵ = J + b(x, s).
 
     The paper's configuration is explicit: ``EBMBD(temperature=0.01,
-    barrier=EmergingBarrier(c_max=0.8, kappa=0.31, mu=1.0), fallback_window=0.1,
-    output_rule="iterate")`` (``ebmbd.envs.obstacles2d.methods()``). The defaults need no
-    problem constant: ``temperature="auto"`` (scale-free in the cost), the
+    barrier=ebmbd.presets.PAPER_2D_BARRIER)``, whose numeric temperature keeps
+    ``fallback_window=0.1`` and ``output_rule="iterate"`` (``ebmbd.envs.obstacles2d.methods()``).
+    The defaults need no problem constant: ``temperature="auto"`` (scale-free in the cost), the
     :class:`~ebmbd.barriers.AdaptiveBarrier` (offsets measured in the constraint's own
     units) and, with a scale-free temperature (``"auto"`` or ``"ess"``),
     ``fallback_window=1.0`` (an infeasible final iterate is replaced by the cheapest

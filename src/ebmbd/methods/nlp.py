@@ -19,6 +19,7 @@ problem's own evaluator on the returned actions; ``status``/``message`` of the
 
 from __future__ import annotations
 
+import numbers
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -26,6 +27,7 @@ from typing import Any, ClassVar, Literal, Protocol
 
 import numpy as np
 
+from ebmbd.methods.base import positive_float
 from ebmbd.result import STATUS_INFEASIBLE, STATUS_ITERATE, History, SolveResult
 
 
@@ -74,21 +76,29 @@ class DirectNLP:
     name: ClassVar[str] = "direct-nlp"
 
     def __post_init__(self):
-        if self.dynamics not in ("exact", "single_integrator"):
+        if not isinstance(self.dynamics, str) or self.dynamics not in ("exact", "single_integrator"):
             raise ValueError(f"dynamics must be 'exact' or 'single_integrator', got {self.dynamics!r}")
-        if self.init == "eb-mbd":
+        if isinstance(self.init, str) and self.init == "eb-mbd":
             raise ValueError(
                 "init='eb-mbd' is spelled init=ebmbd.presets.eb_mbd_warm_start (any callable "
                 "(problem, seed) -> decision works)"
             )
-        if not (self.init == "straight" or callable(self.init)):
+        if not ((isinstance(self.init, str) and self.init == "straight") or callable(self.init)):
             raise ValueError(
                 f"init must be 'straight' or a callable (problem, seed) -> decision, got {self.init!r}"
             )
         if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int) or self.max_iter <= 0:
             raise ValueError(f"max_iter must be a positive integer, got {self.max_iter!r}")
-        if not (self.tol > 0 and self.max_cpu_time > 0):
-            raise ValueError(f"tol and max_cpu_time must be positive, got {self.tol}, {self.max_cpu_time}")
+        positive_float("tol", self.tol)
+        if isinstance(self.max_cpu_time, bool) or not isinstance(self.max_cpu_time, numbers.Real):
+            raise TypeError(
+                f"max_cpu_time must be a number of seconds, got {type(self.max_cpu_time).__name__} "
+                f"{self.max_cpu_time!r}; pass e.g. max_cpu_time=60.0"
+            )
+        if not self.max_cpu_time > 0:
+            raise ValueError(
+                f"max_cpu_time must be positive (seconds; inf: no limit), got {self.max_cpu_time}"
+            )
 
     # ------------------------------------------------------------------
     def check_problem(self, problem) -> None:
