@@ -12,6 +12,11 @@ nav:
       - Comparison: comparison.md
       - Adaptive barrier: adaptive.md
       - Speed: speed.md
+      - Generalisation suite: suite.md
+      - Your own MuJoCo robot: mujoco.md
+      - Closed loop (MPC): mpc.md
+      - Reliability: reliability.md
+      - Running on a cluster: cluster.md
   - Design and deviations: design.md
   - API reference: api.md
 not_in_nav: |
