@@ -53,13 +53,14 @@ and inside a big ball; feasible set connected and non-empty by construction
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from ebmbd.envs.random_field import grid_path_exists
 
 STEP = 0.3
 CLEARANCE = 0.1
@@ -186,24 +187,7 @@ def connected(circles, boxes, start, target, lo, hi, clearance: float = CLEARANC
     d = numpy_distances(np.stack([gx, gy], -1), circles, boxes).min(axis=-1)
     free = d > clearance
 
-    def cell(p):
-        return int(round((p[0] - xs[0]) / res)), int(round((p[1] - ys[0]) / res))
-
-    s, t = cell(start), cell(target)
-    if not (free[s] and free[t]):
-        return False
-    seen = np.zeros_like(free)
-    seen[s] = True
-    queue = deque([s])
-    while queue:
-        i, j = queue.popleft()
-        if (i, j) == t:
-            return True
-        for a, b in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)):
-            if 0 <= a < free.shape[0] and 0 <= b < free.shape[1] and free[a, b] and not seen[a, b]:
-                seen[a, b] = True
-                queue.append((a, b))
-    return False
+    return grid_path_exists(free, xs, ys, res, start, target)
 
 
 # ---------------------------------------------------------------------------

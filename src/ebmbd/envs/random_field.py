@@ -78,6 +78,13 @@ def _connected(circles, start, target, lo, hi, clearance, res: float = 0.05) -> 
         d = np.minimum(d, np.hypot(gx - cx, gy - cy) - r)
     free = d > clearance / 2
 
+    return grid_path_exists(free, xs, ys, res, start, target)
+
+
+def grid_path_exists(free: np.ndarray, xs: np.ndarray, ys: np.ndarray, res: float, start, target) -> bool:
+    """Breadth-first search on the grid ``free`` (len(xs), len(ys)) of spacing ``res``: whether
+    4-connected free cells link the cells of ``start`` and ``target``."""
+
     def cell(p):
         return int(round((p[0] - xs[0]) / res)), int(round((p[1] - ys[0]) / res))
 
