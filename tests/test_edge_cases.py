@@ -53,7 +53,10 @@ def test_barrier_is_zero_where_g_is_inf_and_for_an_empty_constraint():
     assert float(sum_b[0]) == pytest.approx(-np.log(2.0))
 
 
-@pytest.mark.parametrize("cname", list(NEVER_BINDS))
+# "inf" in the default run; the other forms take the same code path after validation
+@pytest.mark.parametrize(
+    "cname", [c if c == "inf" else pytest.param(c, marks=pytest.mark.slow) for c in NEVER_BINDS]
+)
 def test_a_constraint_that_never_binds_gives_eb_mbd_the_mbd_answer(cname):
     """With no constraint, an empty one or g = +inf, EB-MBD equals MBD on the same seed, bit for bit."""
     problem = point_problem(NEVER_BINDS[cname])

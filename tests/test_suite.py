@@ -100,15 +100,15 @@ def test_suite_command_tiny_and_resume(tmp_path, capsys):
     out = tmp_path / "s"
     families = "circles-sparse/point/authors,blackbox-balls/d2"
     argv = ["reproduce", "suite", "--out", str(out), "--samples", "8", "--steps", "4", "--seeds", "2",
-            "--families", families, "--methods", "mbd,eb-mbd"]  # fmt: skip
+            "--families", families, "--methods", "mbd,eb-mbd", "--variants-for", "eb-mbd"]  # fmt: skip
     assert cli.main(argv) == 0
     rows = json.loads((out / "suite.json").read_text())["rows"]
     fam = "circles-sparse/point/authors / cost x10"
-    assert set(rows[fam]) == {"mbd", "eb-mbd"} and rows[fam]["mbd"]["tasks"] == 2
+    assert set(rows[fam]) == {"eb-mbd"} and rows[fam]["eb-mbd"]["tasks"] == 2
     assert (out / "suite.md").exists() and (out / "suite.png").exists()
     assert all(r["dishonest"] == 0 for fr in rows.values() for r in fr.values())  # NumPy agrees
     records = sorted((out / "records").glob("*.json"))
-    assert len(records) == 2 * 2 * 4 * 2  # families x methods x (base + 3 variants) x seeds
+    assert len(records) == 2 * (2 + 3) * 2  # families x (2 methods + 3 variants of one) x seeds
     first = records[0].stat().st_mtime_ns
     assert cli.main([*argv, "--resume"]) == 0  # nothing left to solve: records untouched
     assert records[0].stat().st_mtime_ns == first

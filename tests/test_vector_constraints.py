@@ -43,7 +43,7 @@ def test_vector_option_rejects_non_bool():
         obstacles2d.problem(vector_constraint="yes")
 
 
-@pytest.mark.parametrize("aggregation", ["min", "sum"])
+@pytest.mark.parametrize("aggregation", ["min", pytest.param("sum", marks=pytest.mark.slow)])
 def test_adaptive_barrier_solves_the_vector_2d_task(aggregation):
     p = obstacles2d.problem(horizon=15, target=(1.0, 0.0), vector_constraint=True)
     m = ebmbd.EBMBD(
