@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import ebmbd
+from ebmbd import barriers
 from ebmbd.barriers import CALIBRATION_OFFSET, AdaptiveBarrier, AdaptiveState
 
 S = 20
@@ -135,6 +136,139 @@ def test_linear_close_caps_each_tightening_step():
     )
     nxt = capped.update(st, 5, S, healthy, jnp.float32(1.0))
     assert float(nxt.offset) == pytest.approx(0.5 - 1.0 / S, abs=1e-6)  # c_max / (close_at S) per step
+
+
+# --- the three steps of ``update``, each a pure function ----------------------------------
+
+
+def test_margin_spread_is_the_std_of_the_finite_margins():
+    g = np.array([0.5, -1.0, np.inf, 2.0, -np.inf, 0.25], np.float32)
+    assert float(barriers.margin_spread(jnp.asarray(g))) == pytest.approx(np.std(g[np.isfinite(g)]), rel=1e-6)
+    assert float(barriers.margin_spread(jnp.full(4, -jnp.inf))) == 0.0
+
+
+def test_alive_offset_is_the_lower_quantile_that_keeps_the_fraction_alive():
+    g = -jnp.arange(10, dtype=jnp.float32) / 10  # 0, -0.1, .., -0.9
+    # sorted ascending, the lower (1 - rho)-quantile is entry floor((1 - rho)(N - 1)): -0.5 for rho = 0.5
+    assert float(barriers.alive_offset(g, 0.5)) == pytest.approx(0.5)
+    assert float(barriers.alive_offset(g, 0.95)) == pytest.approx(0.9)  # entry floor(0.05 * 9) = 0: -0.9
+    assert float(barriers.alive_offset(g, 0.05)) == pytest.approx(0.1)  # entry floor(0.95 * 9) = 8: -0.1
+    assert float(barriers.alive_offset(g + 1.0, 0.5)) == 0.0  # all feasible: never negative
+    assert float(barriers.alive_offset(jnp.full(5, -jnp.inf), 0.5)) == np.inf  # every sample dead
+
+
+def test_calibrated_c_max_quantile_spread_floor_and_all_dead():
+    g = jnp.asarray([-0.4, -0.2, 0.1, 0.3, 0.5], jnp.float32)
+    # rho0 = 0.75: lower 0.25-quantile of 5 sorted values is entry floor(0.25 * 4) = 1, -0.2
+    assert float(barriers.calibrated_c_max(g, jnp.float32(9.0), 0.75, 2.0)) == pytest.approx(0.2)
+    clear = g + 1.0  # quantile <= 0: beta sigma_g
+    assert float(barriers.calibrated_c_max(clear, jnp.float32(0.3), 0.75, 2.0)) == pytest.approx(0.6)
+    assert float(barriers.calibrated_c_max(clear, jnp.float32(0.3), 0.75, 0.0)) == 0.0
+    dead = jnp.full(5, -jnp.inf)  # quantile -inf, not finite: 0
+    assert float(barriers.calibrated_c_max(dead, jnp.float32(0.3), 0.75, 2.0)) == 0.0
+
+
+@pytest.mark.parametrize(
+    ("c_now", "c_req", "c_floor", "envelope", "rate", "back_off", "expected"),
+    [
+        (1.0, 0.0, 0.0, 5.0, 0.25, True, 0.75),  # every sample alive: tighten by the rate
+        (1.0, 0.9, 0.0, 5.0, 0.25, True, 0.9),  # not below c_req
+        (1.0, 0.9, 0.0, 0.5, 0.25, True, 0.5),  # the envelope pushes on
+        (1.0, 0.9, 0.7, 0.5, 0.25, True, 0.7),  # the back-off floor wins over the envelope
+        (1.0, 0.9, 0.7, 0.5, 0.25, False, 0.5),  # ... unless the back-off is off
+        (1.0, 0.9, np.inf, 0.5, 0.25, True, 0.5),  # a non-finite floor is no floor
+        (1.0, np.inf, np.inf, np.inf, 0.25, True, 0.0),  # nothing finite: 0
+    ],
+)
+def test_next_offset_closed_form(c_now, c_req, c_floor, envelope, rate, back_off, expected):
+    args = [jnp.float32(v) for v in (c_now, c_req, c_floor, envelope, rate)]
+    assert float(barriers.next_offset(*args, back_off=back_off)) == pytest.approx(expected)
+
+
+def test_lagging_truth_table():
+    lag = barriers.lagging
+    assert bool(lag(jnp.float32(0.5), jnp.float32(0.4), jnp.float32(1.0), 0.5))  # c_req above the next offset
+    assert bool(lag(jnp.float32(0.0), jnp.float32(0.4), jnp.float32(0.2), 0.5))  # a_k < rho / 2
+    assert not bool(lag(jnp.float32(0.4), jnp.float32(0.4), jnp.float32(0.25), 0.5))
+
+
+def test_next_hardness_closed_form_and_range():
+    h = jnp.float32(2.0)
+    kw = dict(mu=1.0, mu_range=10.0, gain=0.5, decay_closed=1.5)
+    assert float(barriers.next_hardness(h, True, False, **kw)) == pytest.approx(2.0 * np.exp(0.5))
+    assert float(barriers.next_hardness(h, False, False, **kw)) == pytest.approx(2.0 * np.exp(-0.5))
+    assert float(barriers.next_hardness(h, False, True, **kw)) == pytest.approx(
+        1.0
+    )  # 2 e^-1.5 < mu0: clipped
+    assert float(barriers.next_hardness(h, True, False, hold=True, **kw)) == pytest.approx(2.0)
+    assert float(barriers.next_hardness(jnp.float32(9.0), True, False, **kw)) == pytest.approx(10.0)
+
+
+def test_max_step_is_the_spread_capped_by_the_linear_close():
+    sigma, c_max = jnp.float32(0.4), jnp.float32(1.0)
+    assert float(AdaptiveBarrier(max_rate=0.5).max_step(sigma, c_max, S)) == pytest.approx(0.2)
+    capped = AdaptiveBarrier(max_rate=0.5, close_at=0.5, linear_close=True)
+    assert float(capped.max_step(sigma, c_max, S)) == pytest.approx(1.0 / (0.5 * S))
+
+
+#: (offset, hardness, c_max) of ``update`` on ``_golden_cases()``, as float.hex, computed with the
+#: single-function ``update`` before it was split into the step functions above.
+_GOLDEN = [
+    ("0x0.0p+0", "0x1.16cf060000000p+0", "0x0.0p+0"),
+    ("0x1.0defd00000000p-3", "0x1.3563300000000p+0", "0x1.dcee120000000p-3"),
+    ("0x1.445a620000000p-4", "0x1.58451e0000000p+1", "0x1.3301820000000p+0"),
+    ("0x0.0p+0", "0x1.2b09bc0000000p+1", "0x1.6541a00000000p-1"),
+    ("0x0.0p+0", "0x1.2fce900000000p+0", "0x1.c95c480000000p-1"),
+    ("0x0.0p+0", "0x1.19dafe0000000p+1", "0x0.0p+0"),
+    ("0x1.a5cd360000000p-1", "0x1.6ba1d40000000p+1", "0x1.749fbc0000000p+0"),
+    ("0x1.59072a0000000p-4", "0x1.78e8ca0000000p+1", "0x1.4693380000000p+0"),
+    ("0x0.0p+0", "0x1.9003d60000000p+1", "0x1.b4ffb80000000p+0"),
+    ("0x0.0p+0", "0x1.dbf1460000000p+0", "0x1.5fd5020000000p-2"),
+    ("0x1.9e9d7c0000000p-3", "0x1.691cba0000000p+1", "0x1.fda88c0000000p-2"),
+    ("0x1.e002c40000000p-2", "0x1.abf7fc0000000p+0", "0x1.5d24c20000000p+0"),
+    ("0x1.ab14120000000p-2", "0x1.0506200000000p+2", "0x1.1c9dcc0000000p+0"),
+    ("0x1.774e780000000p-2", "0x1.cf7a5a0000000p+1", "0x1.d6985c0000000p-2"),
+    ("0x1.68c85e0000000p-2", "0x1.d499600000000p+0", "0x1.fa79140000000p+0"),
+]
+_GOLDEN_CONFIGS = [
+    {},
+    {"linear_close": True, "spread_floor": 0.5, "min_alive": 0.0},
+    {
+        "target_alive": 0.3,
+        "initial_alive": 0.6,
+        "close_at": 0.6,
+        "max_rate": 0.2,
+        "mu_gain": 0.4,
+        "mu_range": 5.0,
+        "envelope_power": 1.5,
+        "min_alive": 0.2,
+        "mu_decay_closed": 0.1,
+        "aggregation": "sum",
+    },
+]
+
+
+def _golden_cases():
+    """(config index, k, state, constraints (N, K) with NaN and +inf entries, alive fraction), fixed seed."""
+    rng = np.random.default_rng(18)
+    out = []
+    for ci in range(len(_GOLDEN_CONFIGS)):
+        for k in (0, 3, 11, 16, 19):
+            n, K = 24, 2  # one shape: each operation compiles once
+            cons = rng.normal(loc=rng.uniform(-1, 0.5), scale=rng.uniform(0.05, 2.0), size=(n, K))
+            cons[rng.random((n, K)) < 0.05] = np.nan
+            cons[rng.random((n, K)) < 0.05] = np.inf
+            state = (float(rng.uniform(0, 2)), float(rng.uniform(1, 3)), float(rng.uniform(0.1, 2)))
+            out.append((ci, k, state, cons.astype(np.float32), float(rng.uniform(0, 1))))
+    return out
+
+
+def test_composed_update_is_bit_identical_to_the_unsplit_one():
+    f = jnp.float32
+    for (ci, k, st, cons, a), want in zip(_golden_cases(), _GOLDEN, strict=True):
+        b = AdaptiveBarrier(**_GOLDEN_CONFIGS[ci])
+        got = b.update(AdaptiveState(f(st[0]), f(st[1]), f(st[2])), k, S, jnp.asarray(cons), f(a))
+        assert tuple(float(x).hex() for x in got) == want, (ci, k)
 
 
 def _annulus_problem():

@@ -203,6 +203,63 @@ def _finite_quantile(g: jnp.ndarray, q: float) -> jnp.ndarray:
     return jnp.quantile(g, q, method="lower")
 
 
+def margin_spread(g: jnp.ndarray) -> jnp.ndarray:
+    """σ_g: standard deviation of the finite entries of ``g`` (N,); 0 when none is finite."""
+    finite = jnp.isfinite(g)
+    n = jnp.maximum(jnp.sum(finite), 1)
+    gf = jnp.where(finite, g, 0.0)
+    mean = jnp.sum(gf) / n
+    return jnp.sqrt(jnp.sum(jnp.where(finite, (gf - mean) ** 2, 0.0)) / n)
+
+
+def alive_offset(g: jnp.ndarray, fraction: float) -> jnp.ndarray:
+    """max(0, -Q_{1-ρ}(g)), ρ = ``fraction``: the smallest offset c >= 0 at which a fraction ρ of
+    the samples (margins ``g`` (N,), NaN counted dead) has g + c >= 0. +inf where too few are finite."""
+    return jnp.maximum(0.0, -_finite_quantile(g, 1.0 - fraction))
+
+
+def calibrated_c_max(
+    g: jnp.ndarray, sigma_g: jnp.ndarray, initial_alive: float, spread_floor: float
+) -> jnp.ndarray:
+    """Step 1: c_max = -Q_{1-ρ₀}(g) from the first step's margins ``g`` (N,), ρ₀ = ``initial_alive``.
+
+    Where that quantile offset is <= 0 (at least ρ₀ of the samples already feasible) c_max is
+    β σ_g, β = ``spread_floor``; where it is not finite (too many NaN samples) c_max is 0.
+    """
+    c_q = -_finite_quantile(g, 1.0 - initial_alive)
+    return jnp.where(jnp.isfinite(c_q), jnp.where(c_q > 0, c_q, spread_floor * sigma_g), 0.0)
+
+
+def next_offset(c_now, c_req, c_floor, envelope, rate, back_off: bool = True) -> jnp.ndarray:
+    """Step 2: c_{k+1} = max(c_floor, min(e_{k+1}, max(c_req, c_k - Δ_max))), all scalars.
+
+    ``c_now`` c_k, ``c_req`` the offset that keeps ρ alive, ``c_floor`` the one that keeps ρ_min
+    alive (ignored unless ``back_off``, and where not finite), ``envelope`` e_{k+1}, ``rate``
+    Δ_max. A non-finite result (every sample NaN) gives 0.
+    """
+    c_next = jnp.minimum(envelope, jnp.maximum(c_req, c_now - rate))
+    c_floor = jnp.where(jnp.isfinite(c_floor), c_floor, 0.0)  # every sample NaN: no back-off
+    c_next = jnp.where(back_off, jnp.maximum(c_next, c_floor), c_next)
+    return jnp.where(jnp.isfinite(c_next), c_next, 0.0)
+
+
+def lagging(c_req, c_next, alive_fraction, target_alive: float) -> jnp.ndarray:
+    """The samples lag: fewer than ρ = ``target_alive`` would survive the next offset
+    (``c_req`` > ``c_next``), or the measured alive fraction a_k is below ρ/2."""
+    return (c_req > c_next) | (alive_fraction < 0.5 * target_alive)
+
+
+def next_hardness(
+    hardness, lag, closed, mu: float, mu_range: float, gain: float, decay_closed: float, hold=False
+) -> jnp.ndarray:
+    """Step 3: log μ_{k+1} = log μ_k + ``gain`` when ``lag``, else - ``gain`` (- ``decay_closed``
+    when ``closed``: c = 0 from the next step on), + 0 where ``hold`` (the calibration step),
+    clipped to μ ∈ [μ₀, μ₀ · ``mu_range``], μ₀ = ``mu``. All scalars."""
+    step = jnp.where(hold, 0.0, jnp.where(lag, gain, -jnp.where(closed, decay_closed, gain)))
+    log_mu = jnp.log(hardness) + step
+    return jnp.exp(jnp.clip(log_mu, jnp.log(mu), jnp.log(mu * mu_range)))
+
+
 @dataclass(frozen=True)
 class AdaptiveBarrier(Barrier):
     """An emerging barrier whose schedule (c_s, μ_s) is driven by measured liveliness.
@@ -337,37 +394,44 @@ class AdaptiveBarrier(Barrier):
         """e_k = c_max · max(0, 1 - p_k / p_close)^power: the largest offset the envelope allows at step k."""
         return c_max * jnp.clip(1.0 - progress(k, num_steps) / self.close_at, 0.0, 1.0) ** self.envelope_power
 
-    def update(self, state: AdaptiveState, k, num_steps: int, constraints, alive_fraction) -> AdaptiveState:
-        g = aggregate_margin(constraints)
-        g = jnp.where(jnp.isnan(g), -jnp.inf, g)
-        first = jnp.asarray(k) == 0
-        finite = jnp.isfinite(g)
-        n = jnp.maximum(jnp.sum(finite), 1)
-        gf = jnp.where(finite, g, 0.0)
-        mean = jnp.sum(gf) / n
-        sigma_g = jnp.sqrt(jnp.sum(jnp.where(finite, (gf - mean) ** 2, 0.0)) / n)
-        c_q = -_finite_quantile(g, 1.0 - self.initial_alive)
-        # quantile <= 0: at least ρ₀ already feasible, use the spread; infinite (too many NaN rows): 0
-        c_cal = jnp.where(jnp.isfinite(c_q), jnp.where(c_q > 0, c_q, self.spread_floor * sigma_g), 0.0)
-        c_max = jnp.where(first, c_cal, state.c_max)
-        c_now = jnp.where(first, c_max, state.offset)
-        c_req = jnp.maximum(0.0, -_finite_quantile(g, 1.0 - self.target_alive))
+    def max_step(self, sigma_g, c_max, num_steps: int) -> jnp.ndarray:
+        """Δ_max = ``max_rate`` · σ_g, capped at c_max / (p_close S) with ``linear_close``."""
         rate = self.max_rate * sigma_g
         if self.linear_close:
             rate = jnp.minimum(rate, c_max / (self.close_at * num_steps))
-        tightened = c_now - rate
-        c_next = jnp.minimum(self.envelope(c_max, k + 1, num_steps), jnp.maximum(c_req, tightened))
-        c_floor = jnp.maximum(0.0, -_finite_quantile(g, 1.0 - self.min_alive))
-        c_floor = jnp.where(jnp.isfinite(c_floor), c_floor, 0.0)  # every sample NaN: no back-off
-        c_next = jnp.where(self.min_alive > 0, jnp.maximum(c_next, c_floor), c_next)
-        c_next = jnp.where(jnp.isfinite(c_next), c_next, 0.0)
+        return rate
+
+    def update(self, state: AdaptiveState, k, num_steps: int, constraints, alive_fraction) -> AdaptiveState:
+        """Next (c, μ, c_max) from step ``k``'s ``constraints`` (N, K): the class docstring's steps 1-3."""
+        g = aggregate_margin(constraints)
+        g = jnp.where(jnp.isnan(g), -jnp.inf, g)
+        first = jnp.asarray(k) == 0
+        sigma_g = margin_spread(g)
+        c_max = jnp.where(
+            first, calibrated_c_max(g, sigma_g, self.initial_alive, self.spread_floor), state.c_max
+        )
+        c_now = jnp.where(first, c_max, state.offset)
+        c_req = alive_offset(g, self.target_alive)
+        c_next = next_offset(
+            c_now,
+            c_req,
+            alive_offset(g, self.min_alive),
+            self.envelope(c_max, k + 1, num_steps),
+            self.max_step(sigma_g, c_max, num_steps),
+            back_off=self.min_alive > 0,
+        )
         a = jnp.where(first, self.target_alive, alive_fraction)
-        lagging = (c_req > c_next) | (a < 0.5 * self.target_alive)
+        lag = lagging(c_req, c_next, a, self.target_alive)
         closed = progress(k + 1, num_steps) >= self.close_at
-        down = jnp.where(closed, self.mu_decay_closed, self.mu_gain)
-        step = jnp.where(first, 0.0, jnp.where(lagging, self.mu_gain, -down))
-        log_mu = jnp.log(state.hardness) + step
-        lo, hi = jnp.log(self.mu), jnp.log(self.mu * self.mu_range)
-        mu_next = jnp.exp(jnp.clip(log_mu, lo, hi))
+        mu_next = next_hardness(
+            state.hardness,
+            lag,
+            closed,
+            self.mu,
+            self.mu_range,
+            self.mu_gain,
+            self.mu_decay_closed,
+            hold=first,
+        )
         f = jnp.float32
         return AdaptiveState(f(c_next), f(mu_next), f(c_max))
