@@ -6,7 +6,9 @@ import ast
 import gc
 import weakref
 from pathlib import Path
+from typing import ClassVar
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -155,6 +157,41 @@ def test_cem_step_computes_alive_and_update_from_one_sort():
     ref = cem.update(state, 0, samples, ev, None)
     np.testing.assert_array_equal(new.mean, ref.mean)
     np.testing.assert_array_equal(new.std, ref.std)
+
+
+class _CountedEBMBD(ebmbd.EBMBD):
+    calls: ClassVar[list] = []
+
+    def augmented_cost(self, state, k, evaluation):
+        self.calls.append(k)
+        return super().augmented_cost(state, k, evaluation)
+
+
+class _CountedMPPI(ebmbd.MPPI):
+    calls: ClassVar[list] = []
+
+    def score(self, evaluation):
+        self.calls.append(0)
+        return super().score(evaluation)
+
+
+@pytest.mark.parametrize("cls", [_CountedEBMBD, _CountedMPPI])
+def test_mbd_and_mppi_steps_compute_their_weighting_cost_once(cls):
+    """One ``step`` computes Ĵ (MBD) or S (MPPI) once and returns ``update``'s state and ``alive``'s mask."""
+    m = cls(num_samples=4, num_steps=3, temperature=0.5)
+    if isinstance(m, ebmbd.EBMBD):  # a fixed schedule: the adaptive one starts with every sample alive
+        m = cls(num_samples=4, num_steps=3, temperature=0.5, barrier=presets.PAPER_2D_BARRIER)
+    state = m.init((2,), jax.random.key(0))
+    samples = jnp.arange(8.0).reshape(4, 2) / 8
+    ev = Evaluation(jnp.array([3.0, 1.0, 2.0, 0.5]), jnp.array([[0.2], [-5.0], [0.1], [0.3]]))
+    cls.calls.clear()
+    new, alive = m.step(state, 1, samples, ev, None)
+    assert len(cls.calls) == 1
+    np.testing.assert_array_equal(alive, m.alive(state, 1, ev))
+    assert not bool(alive[1])  # g = -5 is dead under either weighting
+    ref = m.update(state, 1, samples, ev, None)
+    for got, want in zip(jax.tree.leaves(new), jax.tree.leaves(ref), strict=True):
+        np.testing.assert_array_equal(got, want)
 
 
 def test_masked_softmax_has_one_home():

@@ -60,6 +60,7 @@ from ebmbd.methods.base import Method
 from ebmbd.methods.cem import CEM
 from ebmbd.methods.mbd import MBD
 from ebmbd.methods.mppi import MPPI
+from ebmbd.problems import Evaluation
 from ebmbd.solver import run as _run_reverse_process
 
 
@@ -125,13 +126,13 @@ class WarmStart(Method):
             return np.array([last])
         return np.round(np.linspace(self.start_step, last, self.num_steps)).astype(np.int32)
 
-    def _k(self, k):
+    def _k(self, k: jax.Array) -> jax.Array:
         return jnp.asarray(self.steps)[k]
 
-    def _alpha_bar(self, k):
+    def _alpha_bar(self, k: jax.Array) -> jax.Array:
         return step_alpha_bar(self.base.schedule, k)
 
-    def init(self, shape, key):
+    def init(self, shape: tuple[int, ...], key: jax.Array) -> Any:
         state = self.base.init(shape, key)
         plan = jnp.asarray(self.plan, jnp.result_type(float))
         if isinstance(self.base, MBD):
@@ -142,25 +143,28 @@ class WarmStart(Method):
             return state._replace(x=x.astype(state.x.dtype))
         return state._replace(mean=plan.astype(state.mean.dtype))
 
-    def sample(self, state, k, key, shape):
+    def sample(self, state: Any, k: jax.Array, key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
         return self.base.sample(state, self._k(k), key, shape)
 
-    def update(self, state, k, samples, evaluation, problem):
+    def step(
+        self, state: Any, k: jax.Array, samples: jax.Array, evaluation: Evaluation, problem: Any
+    ) -> tuple[Any, jax.Array]:
+        """The base's ``step`` at its reverse step k_j, the MBD iterate rescaled to step k_{j+1}."""
         kk = self._k(k)
-        new = self.base.update(state, kk, samples, evaluation, problem)
+        new, alive = self.base.step(state, kk, samples, evaluation, problem)
         if isinstance(self.base, MBD):
             nxt = jnp.asarray(self.steps)[jnp.minimum(k + 1, self.num_steps - 1)]
             ratio = jnp.where(k + 1 < self.num_steps, self._alpha_bar(nxt) / self._alpha_bar(kk), 1.0)
             new = new._replace(x=(new.x * jnp.sqrt(ratio)).astype(new.x.dtype))
-        return new
+        return new, alive
 
-    def iterate(self, state):
+    def iterate(self, state: Any) -> jax.Array:
         return self.base.iterate(state)
 
-    def relaxation(self, state, k):
+    def relaxation(self, state: Any, k: jax.Array) -> tuple[jax.Array, jax.Array]:
         return self.base.relaxation(state, self._k(k))
 
-    def alive(self, state, k, evaluation):
+    def alive(self, state: Any, k: jax.Array, evaluation: Evaluation) -> jax.Array:
         return self.base.alive(state, self._k(k), evaluation)
 
 

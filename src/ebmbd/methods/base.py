@@ -12,10 +12,12 @@ four small, pure hooks over its own immutable state pytree:
 
 plus optional ones: ``relaxation(state, k) -> (offset c_s, hardness μ_s)``,
 ``alive(state, k, evaluation) -> (N,) bool``, and ``step(state, k, samples,
-evaluation, problem) -> (state, alive)``, which the solver calls once per step
-(by default ``update`` and ``alive``; override it where both need the same
-quantity, so that it is computed once). ``k = 0..num_steps-1`` counts reverse
-steps from the first.
+evaluation, problem) -> (state, alive)``, which is what the solver calls once per
+step (by default ``update`` and ``alive``). A method whose update and alive mask
+come from one quantity (MBD's Ĵ, MPPI's S, CEM's sort) computes it once in
+``step`` and defines no ``update``: the base's ``update`` is then ``step``'s state.
+A subclass of such a method that changes the update overrides ``step``.
+``k = 0..num_steps-1`` counts reverse steps from the first.
 
 A solver that does not run the sampling loop (the direct NLP) implements
 :class:`DirectSolver` instead; ``ebmbd.solve`` hands the call to it.
@@ -182,6 +184,8 @@ class Method:
 
     def __post_init__(self):
         missing = [h for h in _HOOKS if getattr(type(self), h) is getattr(Method, h)]
+        if type(self).step is not Method.step and "update" in missing:
+            missing.remove("update")  # the update is step's
         if missing:
             raise TypeError(
                 f"{type(self).__name__} is not a usable method: ebmbd.Method is the abstract base and "
@@ -210,8 +214,11 @@ class Method:
     def update(
         self, state: Any, k: jax.Array, samples: jax.Array, evaluation: Evaluation, problem: Any
     ) -> Any:
-        """The next state from the samples (N, *shape) and their evaluation."""
-        raise NotImplementedError
+        """The next state from the samples (N, *shape) and their evaluation (``step``'s, where a
+        method defines ``step`` and no ``update``)."""
+        if type(self).step is Method.step:
+            raise NotImplementedError
+        return self.step(state, k, samples, evaluation, problem)[0]
 
     def iterate(self, state: Any) -> jax.Array:
         """The method's current answer, shape ``decision_shape``."""

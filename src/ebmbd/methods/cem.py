@@ -86,11 +86,6 @@ class CEM(Method):
     def alive(self, state: CEMState, k: jax.Array, evaluation: Evaluation) -> jax.Array:
         return self._elite_mask(self.elite_indices(evaluation), evaluation.cost.shape[0])
 
-    def update(
-        self, state: CEMState, k: jax.Array, samples: jax.Array, evaluation: Evaluation, problem: Any
-    ) -> CEMState:
-        return self._refit(state, samples, self.elite_indices(evaluation))
-
     def step(
         self, state: CEMState, k: jax.Array, samples: jax.Array, evaluation: Evaluation, problem: Any
     ) -> tuple[CEMState, jax.Array]:

@@ -97,43 +97,43 @@ class MBD(Method):
         return None
 
     @property
-    def schedule(self):
+    def schedule(self) -> jax.Array:
         return noise_schedule(self.num_steps, self.beta_start, self.beta_end)
 
-    def sampling_std(self, k) -> jnp.ndarray:
+    def sampling_std(self, k: jax.Array) -> jax.Array:
         """σ_s for reverse step ``k``."""
         ab = step_alpha_bar(self.schedule, k)
         inv = 1.0 / ab if self.sampling_variance == "posterior" else 1.0 / jnp.sqrt(ab)
         return jnp.sqrt(inv - 1.0)
 
     # -- hooks -------------------------------------------------------------
-    def init(self, shape, key):
+    def init(self, shape: tuple[int, ...], key: jax.Array) -> MBDState:
         barrier = self.barrier_schedule
         bstate = () if barrier is None else barrier.init_state(self.num_steps)
         return MBDState(standard_normal(key, shape, self.noise), bstate)
 
-    def sample(self, state, k, key, shape):
+    def sample(self, state: MBDState, k: jax.Array, key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
         ab = step_alpha_bar(self.schedule, k)
         noise = self.draw_noise(key, (self.num_samples, *shape))
         return state.x / jnp.sqrt(ab) + self.sampling_std(k) * noise
 
-    def draw_noise(self, key, shape) -> jnp.ndarray:
+    def draw_noise(self, key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
         """The standard-normal perturbations ε of the samples, ``shape`` (N, *decision_shape)."""
         return standard_normal(key, shape, self.noise)
 
-    def weights(self, state, k, evaluation: Evaluation, j_hat: jnp.ndarray) -> jnp.ndarray:
+    def weights(self, state: MBDState, k: jax.Array, evaluation: Evaluation, j_hat: jax.Array) -> jax.Array:
         """Sample weights ∝ exp(-Ĵ/λ) over alive samples, (N,); see the module doc."""
         return boltzmann_weights(j_hat, self.temperature)
 
-    def relaxation(self, state, k):
+    def relaxation(self, state: MBDState, k: jax.Array) -> tuple[jax.Array, jax.Array]:
         barrier = self.barrier_schedule
         if barrier is None:
             return super().relaxation(state, k)
         offset, hardness = barrier.params(state.barrier, k, self.num_steps)
         return jnp.asarray(offset, jnp.float32), jnp.asarray(hardness, jnp.float32)
 
-    def augmented_cost(self, state, k, evaluation: Evaluation) -> jnp.ndarray:
-        """Ĵ = J + b(x, s); +inf for dead samples."""
+    def augmented_cost(self, state: MBDState, k: jax.Array, evaluation: Evaluation) -> jax.Array:
+        """Ĵ = J + b(x, s), (N,); +inf for dead samples."""
         barrier = self.barrier_schedule
         if barrier is None:
             return jnp.where(feasible_mask(evaluation), evaluation.cost, jnp.inf)
@@ -141,10 +141,14 @@ class MBD(Method):
         b = barrier_cost(evaluation.constraints, offset, hardness, barrier.aggregation)
         return evaluation.cost + b
 
-    def alive(self, state, k, evaluation):
+    def alive(self, state: MBDState, k: jax.Array, evaluation: Evaluation) -> jax.Array:
+        """Samples with finite Ĵ, (N,) bool."""
         return jnp.isfinite(self.augmented_cost(state, k, evaluation))
 
-    def update(self, state, k, samples, evaluation, problem):
+    def step(
+        self, state: MBDState, k: jax.Array, samples: jax.Array, evaluation: Evaluation, problem: Any
+    ) -> tuple[MBDState, jax.Array]:
+        """The next state and the alive mask (N,), both from one Ĵ = ``augmented_cost``."""
         j_hat = self.augmented_cost(state, k, evaluation)
         alive = jnp.isfinite(j_hat)
         weights = self.weights(state, k, evaluation, j_hat)
@@ -156,17 +160,26 @@ class MBD(Method):
         if barrier is not None:
             bstate = barrier.update(bstate, k, self.num_steps, evaluation.constraints, jnp.mean(alive))
         ab = step_alpha_bar(self.schedule, k)
-        return MBDState(jnp.sqrt(ab) * mean, bstate)
+        return MBDState(jnp.sqrt(ab) * mean, bstate), alive
 
-    def post_mean(self, state, k, mean, problem):
+    def post_mean(self, state: MBDState, k: jax.Array, mean: jax.Array, problem: Any) -> jax.Array:
         """Hook on the weighted mean x̄_s before the DDPM update; identity here."""
         return mean
 
-    def safeguard_mean(self, state, k, mean, samples, weights, alive, problem):
+    def safeguard_mean(
+        self,
+        state: MBDState,
+        k: jax.Array,
+        mean: jax.Array,
+        samples: jax.Array,
+        weights: jax.Array,
+        alive: jax.Array,
+        problem: Any,
+    ) -> jax.Array:
         """Hook on x̄_s after ``post_mean``; identity here (see ``EBMBD.safeguard``)."""
         return mean
 
-    def iterate(self, state):
+    def iterate(self, state: MBDState) -> jax.Array:
         return state.x
 
 
@@ -305,10 +318,10 @@ class EBMBD(MBD):
     def barrier_schedule(self) -> Barrier:
         return self.barrier
 
-    def draw_noise(self, key, shape):
+    def draw_noise(self, key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
         return correlated(super().draw_noise(key, shape), float(self.noise_correlation))
 
-    def weights(self, state, k, evaluation, j_hat):
+    def weights(self, state: MBDState, k: jax.Array, evaluation: Evaluation, j_hat: jax.Array) -> jax.Array:
         alive = jnp.isfinite(j_hat)
         if self.temperature == "auto":
             # J in units of its typical size: J~ = REFERENCE_COST · J / median |J| over the alive samples
@@ -330,7 +343,16 @@ class EBMBD(MBD):
         towards_feasible = ess_weights(-g, jnp.zeros_like(g), finite, self.target_ess)
         return jnp.where(jnp.any(alive), w, towards_feasible)
 
-    def safeguard_mean(self, state, k, mean, samples, weights, alive, problem):
+    def safeguard_mean(
+        self,
+        state: MBDState,
+        k: jax.Array,
+        mean: jax.Array,
+        samples: jax.Array,
+        weights: jax.Array,
+        alive: jax.Array,
+        problem: Any,
+    ) -> jax.Array:
         if not self.safeguard:
             return mean
         offset, _ = self.relaxation(state, k)

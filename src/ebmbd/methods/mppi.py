@@ -19,8 +19,9 @@ It runs in the same solver loop and output rule as MBD/EB-MBD (``ebmbd.solve``).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar, Literal, NamedTuple
+from typing import Any, ClassVar, Literal, NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 from ebmbd.methods.base import Method, feasible_mask, masked_softmax, positive_float
@@ -61,12 +62,12 @@ class MPPI(Method):
         if self.constraint_mode not in ("infinite", "penalty"):
             raise ValueError(f"constraint_mode must be 'infinite' or 'penalty', got {self.constraint_mode!r}")
 
-    def std(self, k) -> jnp.ndarray:
+    def std(self, k: jax.Array) -> jax.Array:
         """Sampling std at iteration k: noise_std · (noise_std_final/noise_std)^(k/(S-1))."""
         p = jnp.asarray(k, jnp.float32) / max(self.num_steps - 1, 1)
         return self.noise_std * (self.noise_std_final / self.noise_std) ** p
 
-    def score(self, evaluation: Evaluation) -> jnp.ndarray:
+    def score(self, evaluation: Evaluation) -> jax.Array:
         """S per sample, (N,); +inf for samples with zero weight."""
         if self.constraint_mode == "infinite":
             return jnp.where(feasible_mask(evaluation), evaluation.cost, jnp.inf)
@@ -74,25 +75,29 @@ class MPPI(Method):
         violation = jnp.sum(jnp.maximum(0.0, -cons), axis=-1) if cons.shape[-1] else 0.0
         return evaluation.cost + self.penalty * violation
 
-    def init(self, shape, key):
+    def init(self, shape: tuple[int, ...], key: jax.Array) -> MPPIState:
         return MPPIState(jnp.zeros(shape, jnp.result_type(float)))
 
-    def sample(self, state, k, key, shape):
+    def sample(self, state: MPPIState, k: jax.Array, key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
         noise = standard_normal(key, (self.num_samples, *shape), self.noise).astype(state.mean.dtype)
         return state.mean + self.std(k) * noise
 
-    def alive(self, state, k, evaluation):
+    def alive(self, state: MPPIState, k: jax.Array, evaluation: Evaluation) -> jax.Array:
+        """Samples with finite S, (N,) bool."""
         return jnp.isfinite(self.score(evaluation))
 
-    def update(self, state, k, samples, evaluation, problem):
+    def step(
+        self, state: MPPIState, k: jax.Array, samples: jax.Array, evaluation: Evaluation, problem: Any
+    ) -> tuple[MPPIState, jax.Array]:
+        """The next mean and the alive mask (N,), both from one S = ``score``."""
         s = self.score(evaluation)
         alive = jnp.isfinite(s)
         best = jnp.min(jnp.where(alive, s, jnp.inf))
         logits = -jnp.where(alive, s - jnp.where(jnp.isfinite(best), best, 0.0), 0.0) / self.temperature
         w = masked_softmax(logits, alive)
-        return MPPIState(jnp.tensordot(w, samples, axes=1).astype(state.mean.dtype))
+        return MPPIState(jnp.tensordot(w, samples, axes=1).astype(state.mean.dtype)), alive
 
-    def iterate(self, state):
+    def iterate(self, state: MPPIState) -> jax.Array:
         return state.mean
 
 

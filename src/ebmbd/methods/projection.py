@@ -30,7 +30,7 @@ if it violates the constraint less than x̄ did; the solve's output rule and
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -39,7 +39,7 @@ from scipy.optimize import minimize
 
 from ebmbd.barriers import EmergingBarrier
 from ebmbd.methods.base import positive_int
-from ebmbd.methods.mbd import MBD
+from ebmbd.methods.mbd import MBD, MBDState
 
 _PROJECTORS: dict = {}
 
@@ -100,7 +100,7 @@ class ProjectedMBD(MBD):
         super().__post_init__()
         positive_int("max_iter", self.max_iter)
 
-    def check_problem(self, problem) -> None:
+    def check_problem(self, problem: Any) -> None:
         if not hasattr(problem, "constraint_vector"):
             raise TypeError(
                 f"{type(self).__name__} needs a differentiable JAX problem with "
@@ -108,13 +108,15 @@ class ProjectedMBD(MBD):
                 "such as native MuJoCo cannot be projected)"
             )
 
-    def projection_offset(self, k) -> jnp.ndarray:
+    def projection_offset(self, k: jax.Array) -> jax.Array:
+        """The offset c of the projection's set {g + c >= 0} at step ``k``; 0 here."""
         return jnp.zeros((), jnp.float32)
 
-    def projection_active(self, k) -> jnp.ndarray:
+    def projection_active(self, k: jax.Array) -> jax.Array:
+        """Whether step ``k`` projects; every step here."""
         return jnp.asarray(True)
 
-    def post_mean(self, state, k, mean, problem):
+    def post_mean(self, state: MBDState, k: jax.Array, mean: jax.Array, problem: Any) -> jax.Array:
         offset = self.projection_offset(k)
         active = self.projection_active(k)
 
@@ -147,11 +149,11 @@ class DPCCMBD(ProjectedMBD):
         if not 0 <= self.project_from < 1:
             raise ValueError(f"project_from must be in [0, 1), got {self.project_from}")
 
-    def projection_offset(self, k):
+    def projection_offset(self, k: jax.Array) -> jax.Array:
         return jnp.asarray(self.relaxation_schedule.offset(k, self.num_steps), jnp.float32)
 
-    def projection_active(self, k):
+    def projection_active(self, k: jax.Array) -> jax.Array:
         return k >= int(self.project_from * self.num_steps)
 
-    def relaxation(self, state, k):
+    def relaxation(self, state: MBDState, k: jax.Array) -> tuple[jax.Array, jax.Array]:
         return self.projection_offset(k), jnp.zeros((), jnp.float32)
