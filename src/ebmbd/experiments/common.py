@@ -554,6 +554,12 @@ def to_float(v) -> float:
     return math.nan if v is None else float(v)
 
 
+def floats(v) -> np.ndarray:
+    """A JSON list back to a float array: ``to_float`` on every entry (±inf strings, NaN null)."""
+    a = np.asarray(v, dtype=object)
+    return np.vectorize(to_float, otypes=[float])(a) if a.size else np.zeros(a.shape)
+
+
 def mean_ci(values: Sequence[float], confidence: float = 0.95) -> tuple[float, float]:
     """Mean and the half-width of its Student-t confidence interval."""
     from scipy import stats

@@ -1,6 +1,8 @@
-"""Plotting for ``ebmbd reproduce figures``: pictures from the records the computations write.
+"""Plotting for ``ebmbd reproduce figures``: pictures from what the computations return.
 
-Only matplotlib code lives here; :mod:`ebmbd.experiments.figures` computes and records.
+Only matplotlib code lives here; :mod:`ebmbd.experiments.figures` computes and records. Each
+``plot_*`` function takes the output folder and the data its computation returned for the
+picture, and writes one PNG.
 """
 
 from __future__ import annotations
@@ -14,10 +16,7 @@ from ebmbd.experiments import common
 DPI = 100
 
 
-def _arr(v) -> np.ndarray:
-    """A JSON list back to floats (``common`` writes ±inf as strings and NaN as null)."""
-    a = np.asarray(v, dtype=object)
-    return np.vectorize(common.to_float, otypes=[float])(a) if a.size else np.zeros(a.shape)
+_arr = common.floats
 
 
 def _plt():
@@ -27,6 +26,77 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def _finish(plt, fig, path: Path, title: str, fontsize: float = 9) -> None:
+    """Title ``fig``, lay it out, write it to ``path`` and close it."""
+    fig.suptitle(title, fontsize=fontsize)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+
+
+def plot_degradation(out: Path, panels: dict, trajectories: int) -> None:
+    """Fig. 2: the paths of each radius on its map, feasible and not; writes degradation.png.
+
+    ``panels`` maps a panel title to ``{"radius", "paths" (list of (H+1, 2)), "feasible"}``.
+    """
+    from ebmbd.envs.obstacles2d import grid_circles
+    from ebmbd.plotting import draw_map, draw_paths
+
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(9.6, 4.6))
+    for ax, (title, d) in zip(axes, panels.items(), strict=True):
+        draw_map(ax, grid_circles(d["radius"]), (-1.0, -2.0), (5.0, 3.0))
+        draw_paths(ax, d["paths"], d["feasible"], alpha=0.35, lw=1.0)
+        ax.set_title(title, fontsize=8)
+    _finish(
+        plt,
+        fig,
+        out / "degradation.png",
+        f"Fig. 2: MBD degrades as obstacles grow ({trajectories} trajectories each)",
+        fontsize=10,
+    )
+
+
+def plot_mountain(out: Path, data: dict) -> None:
+    """Fig. 3: g + c_s, Ĵ and the normalised density at several progresses; writes mountain.png.
+
+    ``data`` is :func:`ebmbd.experiments.figures.mountain_data`'s result.
+    """
+    x = np.asarray(data["x"])
+    plt = _plt()
+    fig, axes = plt.subplots(3, 1, figsize=(6.4, 7.2), sharex=True)
+    cmap = plt.get_cmap("viridis")
+    n = len(data["curves"])
+    for i, c in enumerate(data["curves"]):
+        col = cmap(i / max(n - 1, 1))
+        lab = f"c_s = {c['offset']:.2f} (progress {c['progress']:.2f})"
+        axes[0].plot(x, c["relaxed"], color=col, label=lab)
+        jh = np.where(np.isfinite(c["j_hat"]), c["j_hat"], np.nan)
+        axes[1].plot(x, jh, color=col)
+        axes[2].plot(x, c["density"], color=col)
+    axes[0].axhline(0, color="k", lw=0.8)
+    axes[0].set_ylabel("g(x) + c_s")
+    axes[0].legend(fontsize=7)
+    axes[1].plot(x, data["J"], "k--", lw=0.8, label="J (no barrier)")
+    axes[1].set_ylim(-1, 8)
+    axes[1].set_ylabel("Ĵ = J + b(x, s)")
+    axes[1].legend(fontsize=7)
+    axes[2].set_ylabel("normalised density")
+    axes[2].set_xlabel("x")
+    for ax in axes:
+        ax.axvspan(-1, 1, color="tab:green", alpha=0.08)
+        ax.grid(alpha=0.25)
+    s = data["settings"]
+    _finish(
+        plt,
+        fig,
+        out / "mountain.png",
+        f"Fig. 3: |x| ≤ 1, J = ½(x - {s['x_goal']})², μ = {s['mu']}, λ = {s['temperature']}, "
+        f"κ = {s['kappa']}",
+        fontsize=9,
+    )
 
 
 def plot_kappa(out: Path, recs: dict, table: dict, S: int, n_seeds: int) -> None:
@@ -70,10 +140,13 @@ def plot_kappa(out: Path, recs: dict, table: dict, S: int, n_seeds: int) -> None
     axes[2].set_ylabel("mean final cost")
     axes[2].set_title("final cost against κ", fontsize=9)
     axes[2].grid(alpha=0.25)
-    fig.suptitle(f"Fig. 5: κ sweep, μ = 10, 2D task, target (3, 5), mean of {n_seeds} seeds", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(out / "kappa_sweep.png", dpi=DPI)
-    plt.close(fig)
+    _finish(
+        plt,
+        fig,
+        out / "kappa_sweep.png",
+        f"Fig. 5: κ sweep, μ = 10, 2D task, target (3, 5), mean of {n_seeds} seeds",
+        fontsize=10,
+    )
 
 
 def plot_bound(out: Path, results: dict, consts: dict, n_seeds: int, t: dict) -> None:
@@ -123,11 +196,45 @@ def plot_bound(out: Path, results: dict, consts: dict, n_seeds: int, t: dict) ->
         ax.grid(alpha=0.25, which="both")
         if j == 0:
             ax.legend(fontsize=7)
-    fig.suptitle(
+    _finish(
+        plt,
+        fig,
+        out / "bound.png",
         f"Theorem 1 vs measurement: g = wᵀx + b, J = L wᵀx + ε/2‖x⊥‖², d = {t['dim']}, μ = {t['mu']}, "
         f"L_J = {consts['L_J']:.3f}, R = {consts['R']:.3f}, {n_seeds} seeds × 200 samples",
         fontsize=9,
     )
-    fig.tight_layout()
-    fig.savefig(out / "bound.png", dpi=DPI)
-    plt.close(fig)
+
+
+def plot_iterates(out: Path, recs: dict, info: dict, every: int, seed: int) -> None:
+    """Like Fig. 7b: the iterate's path every ``every`` steps, one panel per method; writes iterates.png.
+
+    ``recs`` maps a method name to its record (``steps``, ``states`` (n, H+1, 2), ``cost``,
+    ``feasible``); ``info`` is the 2D problem's ``info`` (circles, start, target).
+    """
+    from ebmbd.plotting import draw_map
+
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.8))
+    cmap = plt.get_cmap("Reds")
+    for ax, (name, r) in zip(axes, recs.items(), strict=True):
+        draw_map(ax, info["circles"], info["start"], info["target"])
+        steps = r["steps"]
+        S = steps[-1] + 1
+        for k, st in zip(steps, r["states"], strict=True):
+            st = np.asarray(st)
+            f = (k + 1) / S
+            ax.plot(st[:, 0], st[:, 1], color=cmap(0.25 + 0.75 * f), lw=0.4 + 2.2 * f, zorder=3)
+        ax.set_title(
+            f"{name}: iterate every {every} steps, seed {seed}; "
+            f"final cost {r['cost']:.0f}, {'feasible' if r['feasible'] else 'infeasible'}",
+            fontsize=8,
+        )
+    _finish(
+        plt,
+        fig,
+        out / "iterates.png",
+        "Intermediate iterates (like Fig. 7b), 2D task, target (3, 5), 440 samples, λ = 0.1: "
+        "wider and redder towards the end",
+        fontsize=9,
+    )

@@ -11,6 +11,9 @@ Each figure writes a PNG and the data behind it (JSON, and CSV for curves) to ``
 * ``iterates`` (like Fig. 7b): the iterate's trajectory every k steps, MBD and EB-MBD.
 
 Expensive results are kept as records under ``DIR/records/``; ``--resume`` reuses them.
+
+This module computes and records only: each figure's function returns a :class:`Computed`, its
+summary and the inputs of its picture, which :mod:`ebmbd.experiments.figure_plots` draws.
 """
 
 from __future__ import annotations
@@ -21,12 +24,13 @@ import json
 import math
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
-from ebmbd.experiments import common, executor
-from ebmbd.experiments.figure_plots import DPI, _arr, _plt, plot_kappa
-from ebmbd.experiments.figure_plots import plot_bound as _plot_bound_on
+from ebmbd.experiments import common, executor, figure_plots
+
+_arr = common.floats
 
 FIGURES = ("degradation", "mountain", "kappa", "bound", "iterates")
 KAPPAS = (0.05, 0.5, 1.0, 1.5, 2.0, 10.0)
@@ -106,6 +110,18 @@ def _check_args(args) -> list[str]:
 # -- records -------------------------------------------------------------------------
 
 
+class Computed(NamedTuple):
+    """What one figure's computation returns.
+
+    Attributes:
+        data: the summary written to the figure's JSON (and printed by the command).
+        picture: keyword arguments of the figure's ``figure_plots.plot_*`` function.
+    """
+
+    data: dict
+    picture: dict
+
+
 def _solve_group(
     run: common.Run,
     group: str,
@@ -144,7 +160,7 @@ def _fmt(v) -> str:
 # -- (a) degradation, Fig. 2 ------------------------------------------------------------
 
 
-def degradation(run: common.Run, args) -> dict:
+def degradation(run: common.Run, args) -> Computed:
     """MBD (Table I settings) on the 2D map with obstacle radius 0.45 against 0.8, one record per seed."""
     from ebmbd.envs import obstacles2d
 
@@ -205,31 +221,20 @@ def degradation(run: common.Run, args) -> dict:
             f"MBD, radius {radius}: cost {s['mean_cost']:.0f}, final dist {s['mean_final_distance']:.2f}, "
             f"{s['feasible_pct']:.0f}% feasible"
         )
-        panels[title] = {"paths": [np.asarray(p) for p in rec["states"]], "feasible": list(feas)}
+        panels[title] = {
+            "radius": radius,
+            "paths": [np.asarray(p) for p in rec["states"]],
+            "feasible": list(feas),
+        }
         rows = zip(rec["seeds"], cost, fd, feas.astype(int), _arr(rec["margin"]), strict=True)
         _write_csv(
             out / f"degradation_r{radius}.csv",
             ["seed", "cost", "final_distance", "feasible", "margin"],
             rows,
         )
-    from ebmbd.envs.obstacles2d import grid_circles
-    from ebmbd.plotting import draw_map, draw_paths
-
-    plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(9.6, 4.6))
-    for ax, (title, d), radius in zip(axes, panels.items(), (0.45, 0.8), strict=True):
-        draw_map(ax, grid_circles(radius), (-1.0, -2.0), (5.0, 3.0))
-        draw_paths(ax, d["paths"], d["feasible"], alpha=0.35, lw=1.0)
-        ax.set_title(title, fontsize=8)
-    fig.suptitle(
-        f"Fig. 2: MBD degrades as obstacles grow ({args.trajectories} trajectories each)", fontsize=10
-    )
-    fig.tight_layout()
-    fig.savefig(out / "degradation.png", dpi=DPI)
-    plt.close(fig)
     data = {"settings": _method_settings(method), "rows": summary}
     common.write_json_atomic(out / "degradation.json", data)
-    return data
+    return Computed(data, {"panels": panels, "trajectories": args.trajectories})
 
 
 # -- (b) mountain plot, Fig. 3 ------------------------------------------------------------
@@ -270,7 +275,7 @@ def mountain_data(progress=(0.0, 0.5, 0.8, 0.95, 1.0), grid=601) -> dict:
     return {"settings": dict(cfg), "x": x, "g": g, "J": j, "curves": curves}
 
 
-def mountain(run: common.Run, args) -> dict:
+def mountain(run: common.Run, args) -> Computed:
     out = run.out
     data = mountain_data()
     common.write_json_atomic(out / "mountain.json", data)
@@ -280,39 +285,8 @@ def mountain(run: common.Run, args) -> dict:
         for xi, r, jh, d in zip(x, c["relaxed"], c["j_hat"], c["density"], strict=True):
             rows.append([c["progress"], c["offset"], xi, r, jh, d])
     _write_csv(out / "mountain.csv", ["progress", "offset", "x", "g_plus_c", "j_hat", "density"], rows)
-    plt = _plt()
-    fig, axes = plt.subplots(3, 1, figsize=(6.4, 7.2), sharex=True)
-    cmap = plt.get_cmap("viridis")
-    n = len(data["curves"])
-    for i, c in enumerate(data["curves"]):
-        col = cmap(i / max(n - 1, 1))
-        lab = f"c_s = {c['offset']:.2f} (progress {c['progress']:.2f})"
-        axes[0].plot(x, c["relaxed"], color=col, label=lab)
-        jh = np.where(np.isfinite(c["j_hat"]), c["j_hat"], np.nan)
-        axes[1].plot(x, jh, color=col)
-        axes[2].plot(x, c["density"], color=col)
-    axes[0].axhline(0, color="k", lw=0.8)
-    axes[0].set_ylabel("g(x) + c_s")
-    axes[0].legend(fontsize=7)
-    axes[1].plot(x, data["J"], "k--", lw=0.8, label="J (no barrier)")
-    axes[1].set_ylim(-1, 8)
-    axes[1].set_ylabel("Ĵ = J + b(x, s)")
-    axes[1].legend(fontsize=7)
-    axes[2].set_ylabel("normalised density")
-    axes[2].set_xlabel("x")
-    for ax in axes:
-        ax.axvspan(-1, 1, color="tab:green", alpha=0.08)
-        ax.grid(alpha=0.25)
-    s = data["settings"]
-    fig.suptitle(
-        f"Fig. 3: |x| ≤ 1, J = ½(x - {s['x_goal']})², μ = {s['mu']}, λ = {s['temperature']}, "
-        f"κ = {s['kappa']}",
-        fontsize=9,
-    )
-    fig.tight_layout()
-    fig.savefig(out / "mountain.png", dpi=DPI)
-    plt.close(fig)
-    return {"settings": data["settings"], "offsets": [c["offset"] for c in data["curves"]]}
+    summary = {"settings": data["settings"], "offsets": [c["offset"] for c in data["curves"]]}
+    return Computed(summary, {"data": data})
 
 
 # -- (c) κ sweep, Fig. 5 ------------------------------------------------------------------
@@ -331,7 +305,7 @@ def kappa_methods(kappas, num_samples: int, num_steps: int) -> dict:
     return out
 
 
-def kappa_sweep(run: common.Run, args) -> dict:
+def kappa_sweep(run: common.Run, args) -> Computed:
     from ebmbd.envs import obstacles2d
 
     out = run.out
@@ -411,8 +385,7 @@ def kappa_sweep(run: common.Run, args) -> dict:
     data = {"settings": settings, "table_steps": steps, "rows": table}
     common.write_json_atomic(out / "kappa_sweep.json", data)
     common.write_text_atomic(out / "kappa_sweep.md", kappa_markdown(table, steps))
-    _plot_kappa(out, recs, table, S, len(seeds))
-    return data
+    return Computed(data, {"recs": recs, "table": table, "S": S, "n_seeds": len(seeds)})
 
 
 def kappa_markdown(table: dict, steps) -> str:
@@ -427,9 +400,6 @@ def kappa_markdown(table: dict, steps) -> str:
             + [f"{r['final_cost_mean']:.1f} ± {r['final_cost_ci95']:.1f}", f"{r['feasible_pct']:.0f} %"]
         )
     return common.markdown_table(header, body)
-
-
-_plot_kappa = plot_kappa
 
 
 # -- (d) Theorem 1 against measurement ------------------------------------------------------
@@ -474,7 +444,7 @@ def bound_task():
 BOUND_PER_SEED = ("alive", "exact", "lemma", "layer", "pv", "pl", "feasible", "cost")
 
 
-def bound_figure(run: common.Run, args) -> dict:
+def bound_figure(run: common.Run, args) -> Computed:
     from ebmbd import analysis as A
     from ebmbd.barriers import EmergingBarrier
     from ebmbd.methods import EBMBD
@@ -606,12 +576,7 @@ def bound_figure(run: common.Run, args) -> dict:
         data["summary"][kap]["theorem1_pooled_violated_steps"] = below
         r["pooled_violated_steps"] = below
     common.write_json_atomic(out / "bound.json", data)
-    _plot_bound(out, results, consts, len(seeds))
-    return data
-
-
-def _plot_bound(out: Path, results: dict, consts: dict, n_seeds: int) -> None:
-    _plot_bound_on(out, results, consts, n_seeds, BOUND_TASK)
+    return Computed(data, {"results": results, "consts": consts, "n_seeds": len(seeds), "t": BOUND_TASK})
 
 
 # -- (e) intermediate iterates, like Fig. 7b --------------------------------------------------
@@ -626,7 +591,7 @@ def iterates_methods() -> dict:
     return {"mbd": MBD(**base), "eb-mbd": EBMBD(**base, barrier=FIGURE_2D_BARRIER)}
 
 
-def iterates(run: common.Run, args) -> dict:
+def iterates(run: common.Run, args) -> Computed:
     import jax
 
     from ebmbd.envs import obstacles2d
@@ -670,33 +635,6 @@ def iterates(run: common.Run, args) -> dict:
         for k, m, c in zip(r["steps"], r["iterate_margin"], r["iterate_cost"], strict=True):
             rows.append([name, k, common.to_float(m), common.to_float(c)])
     _write_csv(out / "iterates.csv", ["method", "step", "iterate_margin", "iterate_cost"], rows)
-    plt = _plt()
-    from ebmbd.plotting import draw_map
-
-    info = problem.info
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4.8))
-    cmap = plt.get_cmap("Reds")
-    for ax, (name, r) in zip(axes, recs.items(), strict=True):
-        draw_map(ax, info["circles"], info["start"], info["target"])
-        steps = r["steps"]
-        S = steps[-1] + 1
-        for k, st in zip(steps, r["states"], strict=True):
-            st = np.asarray(st)
-            f = (k + 1) / S
-            ax.plot(st[:, 0], st[:, 1], color=cmap(0.25 + 0.75 * f), lw=0.4 + 2.2 * f, zorder=3)
-        ax.set_title(
-            f"{name}: iterate every {args.every} steps, seed {args.iterates_seed}; "
-            f"final cost {r['cost']:.0f}, {'feasible' if r['feasible'] else 'infeasible'}",
-            fontsize=8,
-        )
-    fig.suptitle(
-        "Intermediate iterates (like Fig. 7b), 2D task, target (3, 5), 440 samples, λ = 0.1: "
-        "wider and redder towards the end",
-        fontsize=9,
-    )
-    fig.tight_layout()
-    fig.savefig(out / "iterates.png", dpi=DPI)
-    plt.close(fig)
     data = {
         "settings": {n: _method_settings(methods[n]) for n in recs},
         "seed": args.iterates_seed,
@@ -706,7 +644,8 @@ def iterates(run: common.Run, args) -> dict:
         },
     }
     common.write_json_atomic(out / "iterates.json", data)
-    return data
+    picture = {"recs": recs, "info": problem.info, "every": args.every, "seed": args.iterates_seed}
+    return Computed(data, picture)
 
 
 # -- driver ----------------------------------------------------------------------------------
@@ -722,6 +661,13 @@ RUNNERS = {
     "kappa": kappa_sweep,
     "bound": bound_figure,
     "iterates": iterates,
+}
+PLOTS = {
+    "degradation": figure_plots.plot_degradation,
+    "mountain": figure_plots.plot_mountain,
+    "kappa": figure_plots.plot_kappa,
+    "bound": figure_plots.plot_bound,
+    "iterates": figure_plots.plot_iterates,
 }
 OUTPUTS = {
     "degradation": "degradation.png",
@@ -750,7 +696,8 @@ def _run_figures(run: common.Run, names: list[str], args) -> int:
     timings = {}
     for name in names:
         t0 = time.perf_counter()
-        data = RUNNERS[name](run, args)
+        data, picture = RUNNERS[name](run, args)
+        PLOTS[name](out, **picture)
         timings[name] = time.perf_counter() - t0
         print(f"{name}: wrote {out / OUTPUTS[name]} in {timings[name]:.1f} s")
         if name == "kappa":
