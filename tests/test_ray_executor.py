@@ -237,6 +237,25 @@ def test_sweep_rejects_an_unknown_setting_before_solving(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+def test_sweep_families_are_the_task_families():
+    """One registry: ``ebmbd sweep --family`` takes every family of ``ebmbd.envs.families``."""
+    import argparse
+
+    from ebmbd.envs import families
+    from ebmbd.experiments import sweep
+
+    assert sweep.FAMILIES is families.FAMILIES
+    assert {"random-field", "random-field-unicycle", "uvms"} <= set(families.FAMILIES)
+    assert set(families.family_names()) <= set(families.FAMILIES)
+    name = families.family_names()[0]
+    p = argparse.ArgumentParser()
+    sweep.add_arguments(p)
+    args = p.parse_args(["--family", name, "--param", "barrier.mu=1,10", "--tasks", "2", "--out", "unused"])
+    spec, params = sweep._spec(args)  # builds every setting, solves nothing
+    assert spec.tasks == (0, 2) and params == [("barrier.mu", [1, 10])]  # tune tasks: even seeds
+    assert spec.build(2).decision_shape == families.problem(name, 2).decision_shape
+
+
 @pytest.mark.slow
 def test_sweep_on_ray_tune_gives_the_local_numbers(cluster, local_sweep, tmp_path):
     out = tmp_path / "tune"

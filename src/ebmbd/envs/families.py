@@ -544,3 +544,110 @@ def methods() -> dict:
     from ebmbd.methods import EBMBD, MBD
 
     return {"eb-mbd": EBMBD(num_samples=350, num_steps=100), "mbd": MBD(num_samples=350, num_steps=100)}
+
+
+# ---------------------------------------------------------------------------
+# sweep families: task sets with the seeds kept for tuning (``ebmbd sweep --family NAME``)
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Family:
+    """Tasks indexed by a task seed, with the seeds kept for tuning.
+
+    Attributes:
+        name: the ``ebmbd sweep --family`` name.
+        build: ``build(task_seed) -> problem``; picklable (a module-level function or a
+            ``functools.partial`` of one), so that Ray workers can build the tasks.
+        tune_tasks: task seeds to tune on (``--tasks N`` keeps the first N).
+        tune_seeds: solve seeds per task (``--seeds A:B`` replaces them).
+        methods: ``methods() -> {name: method}``, the base methods ``--method`` picks from.
+        description: one line for ``--help``.
+    """
+
+    name: str
+    build: Callable[[int], object]
+    tune_tasks: tuple[int, ...]
+    tune_seeds: tuple[int, ...]
+    methods: Callable[[], dict]
+    description: str = ""
+
+
+#: Every sweepable family by name: :func:`family_names`' generated families (tune tasks: the
+#: first 10 tune seeds, 0, 2, ..., 18), the random circle fields and the UVMS task.
+FAMILIES: dict[str, Family] = {}
+
+
+def register_family(family: Family) -> Family:
+    """Add ``family`` to :data:`FAMILIES` (``ebmbd sweep --family NAME``)."""
+    FAMILIES[family.name] = family
+    return family
+
+
+def _generated_problem(task_seed: int, family: str):
+    return make_task(family, int(task_seed)).problem
+
+
+def _field_problem(task_seed: int, dynamics: str = "point"):
+    from ebmbd.envs import random_field
+
+    return random_field.problem(seed=int(task_seed), dynamics=dynamics)
+
+
+def _field_methods() -> dict:
+    from ebmbd.envs import random_field
+
+    return random_field.methods()
+
+
+def _uvms_problem(task_seed: int):
+    from ebmbd.envs import uvms
+
+    return uvms.problem(backend="mujoco")
+
+
+def _uvms_methods() -> dict:
+    """Table II's methods, and its EB-MBD with :class:`~ebmbd.barriers.AdaptiveBarrier` defaults."""
+    import dataclasses
+
+    from ebmbd.barriers import AdaptiveBarrier
+    from ebmbd.envs import uvms
+
+    out = uvms.methods()
+    out["eb-mbd-adaptive"] = dataclasses.replace(out["eb-mbd"], barrier=AdaptiveBarrier())
+    return out
+
+
+def _register_builtin() -> None:
+    from functools import partial
+
+    for dynamics, suffix in (("point", ""), ("unicycle", "-unicycle")):
+        register_family(
+            Family(
+                "random-field" + suffix,
+                partial(_field_problem, dynamics=dynamics),
+                tuple(range(10)),
+                tuple(range(4)),
+                _field_methods,
+                f"random circle fields, {dynamics} dynamics (field seeds 0-9 x solve seeds 0-3)",
+            )
+        )
+    register_family(
+        Family(
+            "uvms", _uvms_problem, (0,), tuple(range(50, 70)), _uvms_methods, "the UVMS task (seeds 50-69)"
+        )
+    )
+    for name in family_names():
+        register_family(
+            Family(
+                name,
+                partial(_generated_problem, family=name),
+                tuple(split_seeds("tune", 10)),
+                tuple(range(4)),
+                methods,
+                "generated tasks (tune seeds 0, 2, ..., 18 x solve seeds 0-3)",
+            )
+        )
+
+
+_register_builtin()

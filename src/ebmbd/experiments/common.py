@@ -40,6 +40,8 @@ from typing import Any
 
 import numpy as np
 
+from ebmbd.experiments.arguments import add_run_arguments as add_run_arguments  # its home: arguments
+
 RECORD_FORMAT = 2
 LOCK_NAME = ".lock"
 MANIFEST_NAME = "run.json"
@@ -61,20 +63,6 @@ def _version() -> str:
     from ebmbd import __version__
 
     return __version__
-
-
-def add_run_arguments(p, resume_help: str = "continue an interrupted run in --out") -> None:
-    """``--out``, ``--resume``, ``--force`` and ``--recompute-stale``, the same for every reproducer."""
-    p.add_argument("--out", required=True, help="output directory (created if missing)")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--resume", action="store_true", help=resume_help + "; refuses records made otherwise")
-    g.add_argument("--force", action="store_true", help="discard previous records in --out")
-    p.add_argument(
-        "--recompute-stale",
-        action="store_true",
-        help="with --resume: recompute (instead of refusing) records made by another command, "
-        "other settings or another ebmbd version; the old files go to records/stale/",
-    )
 
 
 def parse_names(text: str, allowed: Sequence[str], flag: str) -> list[str]:

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from ebmbd.experiments import common, executor
+from ebmbd.experiments import arguments, common, executor
 
 CIRCLE_TASKS = ["2d-r0.45", "2d-r0.8", "2d-r1.0", "field", "field-unicycle"]
 TASKS = CIRCLE_TASKS + ["uvms"]
@@ -78,8 +78,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--methods", default=",".join(METHODS), help="comma-separated subset of " + ",".join(METHODS)
     )
     p.add_argument("--chunk", type=int, default=25, help="seeds solved per vectorised batch (default 25)")
-    common.add_run_arguments(p)
-    executor.add_arguments(p)
+    arguments.add_run_arguments(p)
+    arguments.add_executor_arguments(p)
 
 
 REQUIRED = ("task", "method", "seed", "cost", "margin", "feasible", "runtime_s")

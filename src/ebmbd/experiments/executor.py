@@ -31,7 +31,6 @@ once. With ``--task-gpus 0`` workers run JAX on the CPU.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import dataclasses
 import hashlib
@@ -40,8 +39,10 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from ebmbd.experiments import common
+from ebmbd.experiments.arguments import EXECUTORS, add_executor_arguments
 
-EXECUTORS = ("local", "ray")
+#: The executor flags' adder; it lives in :mod:`ebmbd.experiments.arguments`.
+add_arguments = add_executor_arguments
 INSTALL_HINT = 'pip install -e ".[ray]"'
 
 
@@ -98,33 +99,6 @@ class Executor:
             raise ValueError(f"--task-gpus must be >= 0, got {self.task_gpus}")
         if isinstance(self.max_retries, bool) or self.max_retries < 0:
             raise ValueError(f"--max-retries must be >= 0, got {self.max_retries}")
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    """``--executor``, ``--address``, ``--num-cpus``, ``--task-cpus``, ``--task-gpus``, ``--max-retries``."""
-    g = p.add_argument_group("executor")
-    g.add_argument(
-        "--executor",
-        default="local",
-        choices=EXECUTORS,
-        help="where chunks run: in this process (local, default) or as Ray tasks (ray)",
-    )
-    g.add_argument(
-        "--address",
-        default=None,
-        help="Ray cluster address (default: $RAY_ADDRESS, else start a local Ray instance)",
-    )
-    g.add_argument(
-        "--num-cpus", type=int, default=None, help="CPUs of a local Ray instance (default: all cores)"
-    )
-    g.add_argument("--task-cpus", type=float, default=1.0, help="CPUs each Ray task reserves (default 1)")
-    g.add_argument("--task-gpus", type=float, default=0.0, help="GPUs each Ray task reserves (default 0)")
-    g.add_argument(
-        "--max-retries",
-        type=int,
-        default=3,
-        help="retries of a Ray task whose worker died (killed, out of memory; default 3)",
-    )
 
 
 def from_args(args: Any) -> Executor:

@@ -28,7 +28,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ebmbd.experiments import common, executor, figure_plots
+from ebmbd.experiments import arguments, common, executor, figure_plots
 
 _arr = common.floats
 
@@ -70,8 +70,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=",".join(FIGURES),
         help="comma-separated subset of " + ",".join(FIGURES) + " (default: all)",
     )
-    common.add_run_arguments(p, resume_help="reuse the records already in --out")
-    executor.add_arguments(p)
+    arguments.add_run_arguments(
+        p, resume_help="reuse the records already in --out; refuses records made otherwise"
+    )
+    arguments.add_executor_arguments(p)
     p.add_argument("--trajectories", type=int, default=50, help="degradation: seeds per radius (50)")
     p.add_argument("--kappas", type=_csv_floats, default=KAPPAS, help="kappa: the κ values (paper's six)")
     p.add_argument("--kappa-seeds", type=int, default=15, help="kappa: seeds per κ (15)")

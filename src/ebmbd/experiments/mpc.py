@@ -34,14 +34,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ebmbd.experiments import common
+from ebmbd.experiments import arguments, common
 
 METHODS = ("eb-mbd", "mbd", "mppi", "cem", "open-loop")
 SHIELDED = ("eb-mbd", "open-loop")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", required=True, help="output directory (created if missing)")
+    arguments.add_run_arguments(p, resume_help="continue an interrupted run in --out", recompute_stale=False)
     p.add_argument("--task", default="uvms", choices=("uvms", "2d"), help="uvms (default) or 2d")
     p.add_argument("--seeds", type=int, default=30, help="episodes per method (default 30)")
     p.add_argument("--first-seed", type=int, default=0, help="first seed (default 0)")
@@ -57,9 +57,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--episode-steps", type=int, default=None, help="steps per episode (uvms 100, 2d 80)")
     p.add_argument("--margin", type=float, default=None, help="tightening δ (uvms 0.005 m, 2d 0.1)")
     p.add_argument("--realtime", action="store_true", help="delay plans by their wall time")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
-    g.add_argument("--force", action="store_true", help="discard previous records in --out")
 
 
 DEFAULTS = {

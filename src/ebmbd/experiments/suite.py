@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ebmbd.envs import families as F
-from ebmbd.experiments import common
+from ebmbd.experiments import arguments, common
 
 METHODS = ("mbd", "eb-mbd-paper", "eb-mbd", "mppi", "cem")
 LABELS = {
@@ -147,10 +147,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="with --resume: tabulate the records in --out, solve nothing",
     )
-    p.add_argument("--out", required=True, help="output directory (created if missing)")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
-    g.add_argument("--force", action="store_true", help="discard previous records in --out")
+    arguments.add_run_arguments(p, resume_help="continue an interrupted run in --out", recompute_stale=False)
 
 
 def _group(family: str, method: str) -> str:

@@ -1,15 +1,17 @@
 """``ebmbd sweep``: a grid or a random search over method settings on a task family's tune seeds.
 
-A *family* (:class:`Family`) is a set of tasks indexed by a task seed, with the task seeds and
-solve seeds kept for tuning, and the base methods; :data:`FAMILIES` registers them (add a family
-with :func:`register_family`; the generalisation suite's families can be registered the same way).
-Built in:
+A *family* (:class:`ebmbd.envs.families.Family`) is a set of tasks indexed by a task seed, with
+the task seeds and solve seeds kept for tuning, and the base methods; the families live with the
+tasks, in :data:`ebmbd.envs.families.FAMILIES` (add one with ``register_family``):
 
 * ``random-field``: random circle fields (:func:`ebmbd.envs.random_field.problem`, point
   dynamics); tune tasks: field seeds 0-9, solve seeds 0-3.
 * ``random-field-unicycle``: the same fields with unicycle dynamics.
 * ``uvms``: the UVMS task (one task); tune seeds 50-69 (``reproduce table2`` reports 0-49);
   methods ``uvms.methods()`` and ``eb-mbd-adaptive`` (its EB-MBD with ``AdaptiveBarrier()``).
+* every generated family of the generalisation suite (:func:`ebmbd.envs.families.family_names`,
+  e.g. ``circles-sparse/point/authors``): tune tasks the tune seeds 0, 2, ..., 18 (the suite
+  reports the odd test seeds), solve seeds 0-3, methods ``ebmbd.envs.families.methods()``.
 
 A trial is one setting: the base method (``--method``) with every ``--param PATH=V1,V2,...``
 replaced (``PATH`` a field of the method, or of its barrier: ``barrier.kappa``); it solves every
@@ -30,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import functools
 import itertools
 import json
 import math
@@ -40,7 +41,10 @@ from typing import Any
 
 import numpy as np
 
-from ebmbd.experiments import common, executor
+from ebmbd.envs.families import FAMILIES, Family, family_names, register_family
+from ebmbd.experiments import arguments, common, executor
+
+__all__ = ["FAMILIES", "Family", "register_family", "add_arguments", "main"]
 
 METRICS = {  # name: the direction that is better
     "feasible_pct": "max",
@@ -48,90 +52,6 @@ METRICS = {  # name: the direction that is better
     "mean_cost": "min",
     "mean_feasible_cost": "min",
 }
-
-
-@dataclasses.dataclass(frozen=True)
-class Family:
-    """Tasks indexed by a task seed, with the seeds kept for tuning.
-
-    Attributes:
-        name: the ``--family`` name.
-        build: ``build(task_seed) -> problem``; picklable (a module-level function or a
-            ``functools.partial`` of one), so that Ray workers can build the tasks.
-        tune_tasks: task seeds to tune on (``--tasks N`` keeps the first N).
-        tune_seeds: solve seeds per task (``--seeds A:B`` replaces them).
-        methods: ``methods() -> {name: method}``, the base methods ``--method`` picks from.
-        description: one line for ``--help``.
-    """
-
-    name: str
-    build: Callable[[int], Any]
-    tune_tasks: tuple[int, ...]
-    tune_seeds: tuple[int, ...]
-    methods: Callable[[], dict]
-    description: str = ""
-
-
-def _field_problem(task_seed: int, dynamics: str = "point"):
-    from ebmbd.envs import random_field
-
-    return random_field.problem(seed=int(task_seed), dynamics=dynamics)
-
-
-def _field_methods() -> dict:
-    from ebmbd.envs import random_field
-
-    return random_field.methods()
-
-
-def _uvms_problem(task_seed: int):
-    from ebmbd.envs import uvms
-
-    return uvms.problem(backend="mujoco")
-
-
-def _uvms_methods() -> dict:
-    """Table II's methods, and its EB-MBD with :class:`~ebmbd.barriers.AdaptiveBarrier` defaults."""
-    from ebmbd.barriers import AdaptiveBarrier
-    from ebmbd.envs import uvms
-
-    methods = uvms.methods()
-    methods["eb-mbd-adaptive"] = dataclasses.replace(methods["eb-mbd"], barrier=AdaptiveBarrier())
-    return methods
-
-
-FAMILIES: dict[str, Family] = {}
-
-
-def register_family(family: Family) -> Family:
-    """Add ``family`` to :data:`FAMILIES` (``ebmbd sweep --family NAME``)."""
-    FAMILIES[family.name] = family
-    return family
-
-
-register_family(
-    Family(
-        "random-field",
-        functools.partial(_field_problem, dynamics="point"),
-        tuple(range(10)),
-        tuple(range(4)),
-        _field_methods,
-        "random circle fields, point dynamics (field seeds 0-9 x solve seeds 0-3)",
-    )
-)
-register_family(
-    Family(
-        "random-field-unicycle",
-        functools.partial(_field_problem, dynamics="unicycle"),
-        tuple(range(10)),
-        tuple(range(4)),
-        _field_methods,
-        "random circle fields, unicycle dynamics (field seeds 0-9 x solve seeds 0-3)",
-    )
-)
-register_family(
-    Family("uvms", _uvms_problem, (0,), tuple(range(50, 70)), _uvms_methods, "the UVMS task (seeds 50-69)")
-)
 
 
 # -- arguments ---------------------------------------------------------------------------------------
@@ -192,10 +112,14 @@ def _seed_range(text: str) -> tuple[int, ...]:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    generated = set(family_names())
+    builtin = [f for f in FAMILIES.values() if f.name not in generated]
     p.add_argument(
         "--family",
         default="random-field",
-        help="task family: " + "; ".join(f"{f.name} ({f.description})" for f in FAMILIES.values()),
+        help="task family: "
+        + "; ".join(f"{f.name} ({f.description})" for f in builtin)
+        + "; or a generated family of ebmbd.envs.families, e.g. circles-sparse/point/authors",
     )
     p.add_argument("--method", default="eb-mbd", help="base method of the family (default eb-mbd)")
     p.add_argument(
@@ -213,9 +137,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--search", default="grid", choices=("grid", "random"), help="grid (default) or random")
     p.add_argument("--trials", type=int, default=None, help="--search random: settings to draw")
     p.add_argument("--search-seed", type=int, default=0, help="--search random: its seed (default 0)")
-    p.add_argument("--out", required=True, help="output directory (created if missing)")
-    p.add_argument("--force", action="store_true", help="overwrite a previous sweep in --out")
-    executor.add_arguments(p)
+    arguments.add_run_arguments(p, resume=False, recompute_stale=False)
+    arguments.add_executor_arguments(p)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -17,7 +17,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ebmbd.envs import obstacles2d
-from ebmbd.experiments import common, executor
+from ebmbd.experiments import arguments, common, executor
 
 PAPER = {  # Table I of the paper (RTX 3070): mean cost, mean final distance, runtime (s)
     "mbd": (514.6, 4.3590, 0.0382),
@@ -45,8 +45,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--chunk", type=int, default=25, help="seeds solved per vectorised batch (default 25)")
     p.add_argument("--methods", default=",".join(ORDER), help="comma-separated subset of " + ",".join(ORDER))
-    common.add_run_arguments(p)
-    executor.add_arguments(p)
+    arguments.add_run_arguments(p)
+    arguments.add_executor_arguments(p)
 
 
 REQUIRED = ("method", "seed", "cost", "margin", "feasible", "final_distance", "runtime_s", "states")

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from ebmbd.experiments import common, executor
+from ebmbd.experiments import arguments, common, executor
 from ebmbd.solver import solve
 
 PAPER = {  # Table II of the paper (GPU): mean cost, success %, runtime (s)
@@ -52,8 +52,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "MuJoCo distance sensors)",
     )
     p.add_argument("--no-extras", action="store_true", help="skip the iterate figure and the video")
-    common.add_run_arguments(p)
-    executor.add_arguments(p)
+    arguments.add_run_arguments(p)
+    arguments.add_executor_arguments(p)
 
 
 REQUIRED = ("method", "seed", "cost", "margin", "feasible", "success", "outcome", "final_distance")
