@@ -1,16 +1,21 @@
 """Wall time of ``--executor ray`` against ``--executor local`` for Table I and Table II (fast).
 
-    python benchmarks/ray_overhead.py                         # both tables, small seed counts
-    python benchmarks/ray_overhead.py --table1 8 --table2 4 --num-cpus 2
+    python benchmarks/ray_overhead.py                       # Table I (4 seeds) and Table II fast (2 seeds)
+    python benchmarks/ray_overhead.py --table1 8 --table2 0 --ray-cpus 1,2 --rounds 2
 
-Runs each reproduction twice in this process on a fresh ``--out``: locally, then as Ray tasks on
-the local Ray instance ``--executor ray`` starts (:func:`ebmbd.experiments.executor.ensure_ray`,
-``--num-cpus`` CPUs), started before timing (its start-up time is printed separately). Both runs
-compile from scratch (the workers share a compilation cache among themselves only), use the
-same chunks and give the same records (checked, runtimes aside). Prints each wall time and the
-ratio ray / local. Table I: MBD and EB-MBD, ``--table1`` seeds, chunks of ``--table1-chunk``.
-Table II (fast): ``uvms.methods()``'s budget, ``--table2`` seeds, chunks of 2, ``--no-extras``.
-Wall-clock ratios depend on the load of the machine; on a shared machine quote them as such.
+Every run is the command a user types, ``python -m ebmbd.cli reproduce ...``, in a fresh process
+on a fresh ``--out``, timed from its start to its end: imports, problem building, compiles and,
+for Ray, the start of the local Ray instance (``--num-cpus C``) and of its workers included.
+The executors are interleaved (round 1: local, ray, ...; round 2: local, ray, ...) so that a
+change in the load of a shared machine falls on both; the ratio of each round (ray / local, the
+runs next to each other in time) and of the means are printed. ``--num-cpus 1`` runs the chunks
+one at a time in one worker, the same work in the same order as a local run, so its ratio is the
+executor's overhead; with more CPUs the chunks also run in parallel. Every run's records are
+checked against the first local run's (identical, runtimes aside).
+
+Table I: MBD and EB-MBD, ``--table1`` seeds each, chunks of ``--table1-chunk``.
+Table II (fast): ``uvms.methods()``'s budget (``reproduce table2``'s default), MBD and EB-MBD,
+``--table2`` seeds each, chunks of 2, ``--no-extras``.
 """
 
 from __future__ import annotations
@@ -19,6 +24,9 @@ import argparse
 import json
 import os
 import shutil
+import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -30,62 +38,93 @@ def _body(p: Path) -> dict:
 
 def _same(a: Path, b: Path) -> bool:
     ra, rb = sorted((a / "records").glob("*.json")), sorted((b / "records").glob("*.json"))
-    return [p.name for p in ra] == [p.name for p in rb] and all(
-        _body(p) == _body(b / "records" / p.name) for p in ra
+    return (
+        bool(ra)
+        and [p.name for p in ra] == [p.name for p in rb]
+        and all(_body(p) == _body(b / "records" / p.name) for p in ra)
     )
 
 
-def _time(cli, argv: list[str]) -> float:
+def _time(argv: list[str], log: Path) -> float:
+    env = dict(os.environ, JAX_PLATFORMS=os.environ.get("JAX_PLATFORMS", "cpu"))
+    cmd = [sys.executable, "-m", "ebmbd.cli", *argv]
     t0 = time.perf_counter()
-    rc = cli(argv)
+    with open(log, "w") as f:
+        rc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, env=env).returncode
+    wall = time.perf_counter() - t0
     if rc != 0:
-        raise SystemExit(f"{' '.join(argv)} exited {rc}")
-    return time.perf_counter() - t0
+        raise SystemExit(f"{' '.join(cmd)} exited {rc}; see {log}")
+    return wall
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--table1", type=int, default=8, help="Table I seeds per method (default 8; 0 skips)")
+    ap.add_argument("--table1", type=int, default=4, help="Table I seeds per method (default 4; 0 skips)")
     ap.add_argument("--table1-chunk", type=int, default=4, help="Table I seeds per chunk (default 4)")
-    ap.add_argument("--table2", type=int, default=4, help="Table II seeds per method (default 4; 0 skips)")
-    ap.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray instance (all)")
+    ap.add_argument("--table2", type=int, default=2, help="Table II seeds per method (default 2; 0 skips)")
+    ap.add_argument("--ray-cpus", default="1", help="CPUs of the local Ray instance, a list: 1,2 (default 1)")
+    ap.add_argument("--rounds", type=int, default=2, help="rounds of interleaved runs (default 2)")
     ap.add_argument("--out", default=None, help="keep the runs here (default: a temporary directory)")
+    ap.add_argument("--json", default=None, help="also write the timings to this JSON file")
     a = ap.parse_args()
-    os.environ.setdefault("JAX_PLATFORMS", "cpu")
-    import ray
-
-    from ebmbd.cli import main as cli
-    from ebmbd.experiments import executor
-
-    t0 = time.perf_counter()
-    # the local instance `--executor ray` itself starts (workers at this priority, shared JAX cache)
-    executor.ensure_ray(executor.Executor("ray", num_cpus=a.num_cpus or os.cpu_count()))
-    print(f"Ray start-up: {time.perf_counter() - t0:.1f} s ({ray.cluster_resources().get('CPU')} CPUs)")
-    root = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="ray-overhead-"))
-    runs = []
+    cpus = [int(c) for c in a.ray_cpus.split(",") if c.strip()]
+    modes = [("local", [])] + [(f"ray ({c} CPU)", ["--executor", "ray", "--num-cpus", str(c)]) for c in cpus]
+    tables = []
     if a.table1:
-        runs.append(
-            (
-                "Table I",
-                ["reproduce", "table1", "--trajectories", str(a.table1), "--projection-trajectories", "0"]
-                + ["--chunk", str(a.table1_chunk), "--methods", "mbd,eb-mbd"],
-            )
-        )
+        argv = ["reproduce", "table1", "--trajectories", str(a.table1), "--projection-trajectories", "0"]
+        argv += ["--chunk", str(a.table1_chunk), "--methods", "mbd,eb-mbd"]
+        tables.append((f"Table I ({a.table1} seeds per method, chunks of {a.table1_chunk})", "t1", argv))
     if a.table2:
-        runs.append(
-            ("Table II (fast)", ["reproduce", "table2", "--trajectories", str(a.table2), "--no-extras"])
+        argv = ["reproduce", "table2", "--trajectories", str(a.table2), "--no-extras"]
+        tables.append((f"Table II fast ({a.table2} seeds per method, chunks of 2)", "t2", argv))
+    root = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="ray-overhead-"))
+    root.mkdir(parents=True, exist_ok=True)
+    print(f"{os.cpu_count()} cores; load average at start {os.getloadavg()}", flush=True)
+    results = []
+    for title, key, argv in tables:
+        times: dict[str, list[float]] = {m: [] for m, _ in modes}
+        same = True
+        ref = None
+        for r in range(a.rounds):
+            for m, flags in modes:
+                d = root / key / f"{m.split()[0]}{''.join(f for f in flags[-1:])}-{r}"
+                shutil.rmtree(d, ignore_errors=True)
+                d.parent.mkdir(parents=True, exist_ok=True)
+                wall = _time([*argv, "--out", str(d), *flags], d.parent / f"{d.name}.log")
+                times[m].append(wall)
+                ref = ref or d
+                same = same and _same(ref, d)
+                load = os.getloadavg()[0]
+                print(f"{title}, round {r + 1}, {m}: {wall:.1f} s (load {load:.1f})", flush=True)
+        local = times["local"]
+        for m, _ in modes[1:]:
+            paired = [b / x for b, x in zip(times[m], local, strict=True)]
+            results.append(
+                {
+                    "run": title,
+                    "executor": m,
+                    "local_s": local,
+                    "ray_s": times[m],
+                    "round_ratios": paired,
+                    "ratio_of_means": statistics.mean(times[m]) / statistics.mean(local),
+                    "same_records": same,
+                }
+            )
+    print(f"load average at end {os.getloadavg()}\n")
+    print(
+        "| Run | Executor | local s (each round) | ray s (each round) | ray / local (each round) "
+        "| ray / local (means) | same records |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for x in results:
+        f = ", ".join
+        print(
+            f"| {x['run']} | {x['executor']} | {f(f'{v:.0f}' for v in x['local_s'])} | "
+            f"{f(f'{v:.0f}' for v in x['ray_s'])} | {f(f'{v:.2f}' for v in x['round_ratios'])} | "
+            f"{x['ratio_of_means']:.2f} | {'yes' if x['same_records'] else 'NO'} |"
         )
-    rows = []
-    for name, argv in runs:
-        d = root / name.split()[1]
-        shutil.rmtree(d, ignore_errors=True)
-        local = _time(cli, [*argv, "--out", str(d / "local")])
-        remote = _time(cli, [*argv, "--out", str(d / "ray"), "--executor", "ray"])
-        rows.append((name, local, remote, _same(d / "local", d / "ray")))
-        print(f"{name}: local {local:.1f} s, ray {remote:.1f} s, ratio {remote / local:.2f}", flush=True)
-    print("\n| Run | local s | ray s | ray / local | same records |\n|---|---|---|---|---|")
-    for name, local, remote, same in rows:
-        print(f"| {name} | {local:.1f} | {remote:.1f} | {remote / local:.2f} | {same} |")
+    if a.json:
+        Path(a.json).write_text(json.dumps({"cores": os.cpu_count(), "results": results}, indent=1))
     if not a.out:
         shutil.rmtree(root, ignore_errors=True)
 

@@ -89,6 +89,7 @@ def test_ray_table1_records_are_identical_to_local(cluster, reference, tmp_path)
     assert rows[0] == rows[1], "the same table"
 
 
+@pytest.mark.slow
 def test_a_task_error_is_raised_on_the_driver_as_the_local_error(cluster, tmp_path):
     from ebmbd.envs import obstacles2d
 
@@ -244,3 +245,57 @@ def test_sweep_on_ray_tune_gives_the_local_numbers(cluster, local_sweep, tmp_pat
     got, want = (json.loads((d / "sweep.json").read_text())["trials"] for d in (out, local_sweep))
     assert got == want
     assert (out / "sweep.md").read_text() == (local_sweep / "sweep.md").read_text()
+
+
+# -- ebmbd sweep --resume -------------------------------------------------------------------------------
+
+SMALL_SWEEP = ["sweep", "--tasks", "1", "--seeds", "0:2", "--samples", "8", "--steps", "3"]
+
+
+def test_sweep_resume_solves_only_the_settings_without_a_record(tmp_path, capsys, monkeypatch):
+    """The records, fingerprints and lock of a sweep; the solves are replaced by a function of
+    the setting, so that the test counts them (the real solves: the sweep tests above)."""
+    from ebmbd.experiments import sweep
+
+    solved = []
+
+    def evaluate(setting, spec):
+        solved.append(dict(setting))
+        mu = float(setting["barrier.mu"])
+        solves = [
+            {"task": 0, "seed": s, "cost": mu + s, "feasible": s == 0, "margin": 0.0} for s in spec.seeds
+        ]
+        return {**sweep.summarise(solves), "solves": solves}
+
+    monkeypatch.setattr(sweep, "evaluate", evaluate)
+    out = tmp_path / "sweep"
+    assert cli([*SMALL_SWEEP, "--param", "barrier.mu=1", "--out", str(out)]) == 0
+    first = json.loads((out / "sweep.json").read_text())["trials"]
+    (rec,) = _records(out)
+    assert rec.name == "trial__seed00000.json" and solved == [{"barrier.mu": 1}]
+    kept = rec.stat().st_mtime_ns
+    # the grid grows by a setting: --resume keeps mu=1 (grid place 0) and solves only mu=10
+    grown = [*SMALL_SWEEP, "--param", "barrier.mu=1,10", "--out", str(out)]
+    assert cli(grown) == 2, "a non-empty --out needs --resume or --force"
+    with common.open_run(out, "sweep", resume=True):  # another live run holds --out
+        assert cli([*grown, "--resume"]) == 2
+    assert "in use by another ebmbd run" in capsys.readouterr().err
+    assert cli([*grown, "--resume"]) == 0
+    assert solved == [{"barrier.mu": 1}, {"barrier.mu": 10}]
+    assert rec.stat().st_mtime_ns == kept, "the finished setting was not written again"
+    assert [p.name for p in _records(out)] == ["trial__seed00000.json", "trial__seed00001.json"]
+    trials = json.loads((out / "sweep.json").read_text())["trials"]
+    assert [t["setting"]["barrier.mu"] for t in trials] == [1, 10]
+    assert trials[0] == first[0] and trials[1]["mean_feasible_cost"] == 10.0
+    md = (out / "sweep.md").read_text().splitlines()
+    assert len(md) == 2 + 2 and md[2].startswith("| 1 | 2 | 50.0 | 1.5 | 1.0 |")
+    # a record made with other settings (here another --samples) is refused, naming it
+    other = [*grown[:6], "4", *grown[7:], "--resume"]
+    assert other[5:7] == ["--samples", "4"]
+    assert cli(other) == 2
+    err = capsys.readouterr().err
+    assert "records/trial__seed00000.json" in err and "--recompute-stale" in err
+    assert len(solved) == 2, "refused before solving"
+    # --recompute-stale solves both settings again under the new settings
+    assert cli([*other, "--recompute-stale"]) == 0 and len(solved) == 4
+    assert len(list((out / "records" / "stale").glob("*.json"))) == 2

@@ -24,6 +24,13 @@ each, a failed trial retried up to ``--max-retries`` times); ``--executor local`
 here, one setting after another. Both give the same numbers for the same setting. Writes
 ``sweep.json`` (every trial, its per-solve results and the best setting by ``--metric``) and
 ``sweep.md`` (one row per trial, best first).
+
+Each finished grid setting is also written as a record (``records/trial__seedNNNNN.json``, the
+number its place in the grid, :meth:`common.Run.write`) as it finishes, so ``--resume`` solves
+only the settings without a valid record: a record made with another family, base method, tasks,
+seeds or setting is refused (or, with ``--recompute-stale``, recomputed), as in ``reproduce``.
+The tables are made from the records alone. ``--search random`` draws inside Ray Tune and has no
+``--resume``.
 """
 
 from __future__ import annotations
@@ -213,8 +220,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--search", default="grid", choices=("grid", "random"), help="grid (default) or random")
     p.add_argument("--trials", type=int, default=None, help="--search random: settings to draw")
     p.add_argument("--search-seed", type=int, default=0, help="--search random: its seed (default 0)")
-    p.add_argument("--out", required=True, help="output directory (created if missing)")
-    p.add_argument("--force", action="store_true", help="overwrite a previous sweep in --out")
+    common.add_run_arguments(p, "continue an interrupted sweep in --out (--search grid)")
     executor.add_arguments(p)
 
 
@@ -250,6 +256,8 @@ def _spec(args) -> tuple[Spec, list[tuple[str, list]]]:
         raise ValueError("--search random needs --trials N")
     if args.search == "random" and args.executor != "ray":
         raise ValueError("--search random runs on Ray Tune: add --executor ray (or use --search grid)")
+    if args.search == "random" and getattr(args, "resume", False):
+        raise ValueError("--resume applies to --search grid only; rerun the random search with --force")
     tasks = fam.tune_tasks if args.tasks is None else fam.tune_tasks[: args.tasks]
     if args.tasks is not None and args.tasks > len(fam.tune_tasks):
         raise ValueError(f"--tasks {args.tasks}: {fam.name} has {len(fam.tune_tasks)} tune tasks")
@@ -301,36 +309,92 @@ def summarise(solves: list[dict]) -> dict:
     return out
 
 
-def _tune_trial(config: dict, spec: Spec, names: list[str]) -> None:
+def _config_setting(config: dict, names: list[str], settings: list[dict]) -> dict:
+    """The setting of a Tune trial: ``k`` a grid place, or ``p0, p1, ...`` the values drawn."""
+    if "k" in config:
+        return settings[config["k"]]
+    return {n: config[f"p{k}"] for k, n in enumerate(names)}
+
+
+def _tune_trial(config: dict, spec: Spec, names: list[str], settings: list[dict]) -> None:
     from ray import tune
 
-    setting = {n: config[f"p{k}"] for k, n in enumerate(names)}
+    setting = _config_setting(config, names, settings)
     m = evaluate(setting, spec)
     tune.report({**{k: v for k, v in m.items() if k != "solves"}, "solves_json": json.dumps(m["solves"])})
+
+
+# -- trial records ----------------------------------------------------------------------------------------
+
+TRIAL_GROUP = "trial"
+TRIAL_KEYS = ("n", "feasible_pct", "mean_cost", "mean_feasible_cost", "success_pct")
+
+
+def grid_settings(params) -> list[dict]:
+    """Every setting of the ``--param`` lists, in grid order (the last ``--param`` varies fastest)."""
+    names = [n for n, _ in params]
+    return [dict(zip(names, c, strict=True)) for c in itertools.product(*(v for _, v in params))]
+
+
+def trial_settings(spec: Spec, setting: dict) -> dict:
+    """What the record of one trial depends on (its fingerprint covers this)."""
+    return {
+        "family": spec.family,
+        "method": common.method_settings(apply_settings(spec.method, setting)),
+        "setting": setting,
+        "tasks": list(spec.tasks),
+        "seeds": list(spec.seeds),
+    }
+
+
+def _from_record(rec: dict) -> dict:
+    """A trial as :func:`evaluate` gives it, from its record (JSON's null and "inf" back to floats)."""
+    t = {k: v for k, v in rec.items() if k != "meta"}
+    for k in TRIAL_KEYS:
+        if k in t and k != "n":
+            t[k] = common.to_float(t[k])
+    return t
 
 
 # -- running the trials ---------------------------------------------------------------------------------
 
 
-def _local(spec: Spec, params) -> list[dict]:
+def _local(
+    spec: Spec, params, run: common.Run | None = None, todo: Sequence[int] | None = None
+) -> list[dict]:
+    """The grid's trials, one after another here; with ``run``, only ``todo`` (grid places) are
+    solved, each written as a record when it finishes."""
     from tqdm import tqdm
 
-    names = [n for n, _ in params]
-    combos = list(itertools.product(*(v for _, v in params)))
+    settings = grid_settings(params)
+    todo = range(len(settings)) if todo is None else todo
     trials = []
-    for combo in tqdm(combos, desc="sweep", unit="trial"):
-        setting = dict(zip(names, combo, strict=True))
-        trials.append({"setting": setting, **evaluate(setting, spec)})
+    for k in tqdm(todo, desc="sweep", unit="trial"):
+        setting = settings[k]
+        trial = {"setting": setting, **evaluate(setting, spec)}
+        if run is not None:
+            run.write(TRIAL_GROUP, k, trial_settings(spec, setting), trial)
+        trials.append(trial)
     return trials
 
 
-def _ray(spec: Spec, params, args, out: Path) -> list[dict]:
+def _ray(
+    spec: Spec, params, args, out: Path, run: common.Run | None = None, todo: Sequence[int] | None = None
+) -> list[dict]:
     ex = executor.from_args(args)
     executor.ensure_ray(ex)
     from ray import tune
 
     names = [n for n, _ in params]
-    if args.search == "grid":
+    callbacks = []
+    if args.search == "grid" and todo is not None:
+        # only the grid places still to solve; each trial's record is written on the driver as
+        # the trial completes (a Tune callback), so a killed driver keeps the finished ones
+        space = {"k": tune.grid_search(list(todo))}
+        tcfg = tune.TuneConfig(num_samples=1)
+        if run is not None:
+            callbacks.append(_record_trials(run, spec, grid_settings(params)))
+    elif args.search == "grid":
         space = {f"p{k}": tune.grid_search(v) for k, (_, v) in enumerate(params)}
         tcfg = tune.TuneConfig(num_samples=1)
     else:
@@ -341,7 +405,9 @@ def _ray(spec: Spec, params, args, out: Path) -> list[dict]:
             num_samples=args.trials, search_alg=BasicVariantGenerator(random_state=args.search_seed)
         )
     resources = {"cpu": ex.task_cpus, "gpu": ex.task_gpus}
-    trainable = tune.with_resources(tune.with_parameters(_tune_trial, spec=spec, names=names), resources)
+    trainable = tune.with_resources(
+        tune.with_parameters(_tune_trial, spec=spec, names=names, settings=grid_settings(params)), resources
+    )
     tuner = tune.Tuner(
         trainable,
         param_space=space,
@@ -351,6 +417,7 @@ def _ray(spec: Spec, params, args, out: Path) -> list[dict]:
             storage_path=str((out / "tune").resolve()),
             verbose=1,
             failure_config=tune.FailureConfig(max_failures=ex.max_retries),
+            callbacks=callbacks,
         ),
     )
     grid = tuner.fit()
@@ -358,19 +425,35 @@ def _ray(spec: Spec, params, args, out: Path) -> list[dict]:
     for r in grid:
         if r.error is not None:
             raise _cause(r.error)
-        setting = {n: r.config[f"p{k}"] for k, n in enumerate(names)}
-        m = dict(r.metrics)
-        trials.append(
-            {
-                "setting": setting,
-                **{k: m[k] for k in ("n", "feasible_pct", "mean_cost", "mean_feasible_cost") if k in m},
-                **({"success_pct": m["success_pct"]} if "success_pct" in m else {}),
-                "solves": json.loads(m["solves_json"]),
-            }
-        )
+        trials.append(_tune_result(r.config, dict(r.metrics), names, grid_settings(params)))
     order = {tuple(c): i for i, c in enumerate(itertools.product(*(v for _, v in params)))}
     trials.sort(key=lambda t: order.get(tuple(t["setting"][n] for n in names), len(order)))
     return trials
+
+
+def _tune_result(config: dict, m: dict, names: list[str], settings: list[dict]) -> dict:
+    """A finished Tune trial as :func:`evaluate` gives it (with its setting)."""
+    return {
+        "setting": _config_setting(config, names, settings),
+        **{k: m[k] for k in TRIAL_KEYS if k in m},
+        "solves": json.loads(m["solves_json"]),
+    }
+
+
+def _record_trials(run: common.Run, spec: Spec, settings: list[dict]):
+    """A Tune callback that writes each completed grid trial as a record, on the driver."""
+    from ray import tune
+
+    class RecordTrials(tune.Callback):
+        def on_trial_complete(self, iteration, trials, trial, **info):
+            m = trial.last_result or {}
+            if "solves_json" not in m:
+                return  # failed: Tune retries it or the driver raises its error
+            k = trial.config["k"]
+            t = _tune_result(trial.config, m, [], settings)
+            run.write(TRIAL_GROUP, k, trial_settings(spec, settings[k]), t)
+
+    return RecordTrials()
 
 
 def _cause(error: BaseException) -> BaseException:
@@ -416,9 +499,33 @@ def main(args: argparse.Namespace) -> int:
     spec, params = _spec(args)
     ex = executor.from_args(args)
     names = [n for n, _ in params]
-    with common.open_run(args.out, "sweep", force=args.force) as run:
+    resume = bool(getattr(args, "resume", False))
+    with common.open_run(
+        args.out,
+        "sweep",
+        force=args.force,
+        resume=resume,
+        recompute_stale=bool(getattr(args, "recompute_stale", False)),
+    ) as run:
         out = run.out
-        trials = _local(spec, params) if ex.kind == "local" else _ray(spec, params, args, out)
+        if args.search == "grid":
+            settings = grid_settings(params)
+            todo = [
+                k
+                for k, s in enumerate(settings)
+                if run.pending(TRIAL_GROUP, [k], trial_settings(spec, s), ("setting", "solves"))
+            ]
+            if todo and ex.kind == "local":
+                _local(spec, params, run, todo)
+            elif todo:
+                for t in _ray(spec, params, args, out, run, todo):  # what the callback missed, if any
+                    k = settings.index(t["setting"])
+                    if not common.record_path(out, TRIAL_GROUP, k).exists():
+                        run.write(TRIAL_GROUP, k, trial_settings(spec, t["setting"]), t)
+            recs = run.load({TRIAL_GROUP: range(len(settings))})[TRIAL_GROUP]
+            trials = [_from_record(r) for r in recs]
+        else:
+            trials = _ray(spec, params, args, out)
         best = rank(trials, args.metric)[0]
         md = markdown(trials, names, args.metric)
         data = {
