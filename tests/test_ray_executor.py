@@ -130,8 +130,28 @@ def test_bad_executor_flags_are_refused_before_anything_runs(tmp_path, capsys, f
 # -- faults ------------------------------------------------------------------------------------------
 
 
+def _parent(pid: int) -> int:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return 0
+    return int(stat.rpartition(")")[2].split()[1])
+
+
+def _ours(pid: int) -> bool:
+    """Whether ``pid`` descends from this process (a worker of the Ray instance the fixture
+    started), not a worker of another Ray instance on the same machine."""
+    me = os.getpid()
+    while pid > 1:
+        pid = _parent(pid)
+        if pid == me:
+            return True
+    return False
+
+
 def _task_pids() -> list[int]:
-    """Processes running a chunk now (Ray titles a busy worker ``ray::<task name>``)."""
+    """This Ray instance's processes running a chunk now (Ray titles a busy worker
+    ``ray::<task name>``)."""
     pids = []
     for d in Path("/proc").iterdir():
         if not d.name.isdigit():
@@ -140,7 +160,7 @@ def _task_pids() -> list[int]:
             cmd = (d / "cmdline").read_bytes()
         except OSError:
             continue
-        if cmd.startswith(b"ray::ebmbd.solve_chunk"):
+        if cmd.startswith(b"ray::ebmbd.solve_chunk") and _ours(int(d.name)):
             pids.append(int(d.name))
     return pids
 
