@@ -26,6 +26,8 @@ def configs(n: int, s: int) -> dict:
     paper = dict(temperature=0.01, barrier=ebmbd.EmergingBarrier(c_max=0.8, kappa=0.31, mu=1.0))
     fw = dict(fallback_window=1.0, output_rule="lowest-cost")
     rel = dict(temperature="auto", barrier=A())
+    fwi = dict(fallback_window=1.0, output_rule="iterate")
+    rules = {"fw": fw, "fwi": fwi}
     return {
         "mbd": ebmbd.MBD(**size),
         "paper": ebmbd.EBMBD(**size, **paper),
@@ -45,6 +47,17 @@ def configs(n: int, s: int) -> dict:
         "rel-sum-fw": ebmbd.EBMBD(**size, temperature="auto", barrier=A(aggregation="sum"), **fw),
         "rel-safe-fw": ebmbd.EBMBD(**size, **rel, safeguard=True, **fw),
         "rel-restore-fw": ebmbd.EBMBD(**size, **rel, restore=True, **fw),
+        # ``fwi``: whole-run fallback, the final iterate whenever it is feasible
+        "rel-fwi": ebmbd.EBMBD(**size, **rel, **fwi),
+        "rel-sum-fwi": ebmbd.EBMBD(**size, temperature="auto", barrier=A(aggregation="sum"), **fwi),
+        **{
+            f"spr{q}-{lam}-{rule}": ebmbd.EBMBD(
+                **size, temperature="spread", spread_quantile=q, spread_lambda=lam, barrier=A(), **rules[rule]
+            )
+            for q in (0.1, 0.25, 0.5)
+            for lam in (0.01, 0.02, 0.05, 0.1, 0.2)
+            for rule in ("fw", "fwi")
+        },
     }
 
 

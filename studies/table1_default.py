@@ -2,14 +2,18 @@
 default) on the paper's Table I task, beside the paper's configuration, seeds 0..N-1.
 
     PYTHONPATH=src python studies/table1_default.py --seeds 50
+    PYTHONPATH=src python studies/table1_default.py --seeds 20 --configs rel-fw,spr0.5-0.05-fwi
 
 Prints feasible %, mean cost, mean final distance and the runtime per trajectory of
 each, measured in the same process (a ratio; absolute times depend on the machine's load).
+``--configs`` takes names of ``studies/default_probe.py``'s candidate configurations.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -20,12 +24,19 @@ from ebmbd.envs import obstacles2d
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=50)
+    ap.add_argument("--configs", default="", help="extra configurations from studies/default_probe.py")
     a = ap.parse_args()
     problem = obstacles2d.problem()
     methods = {
         "paper eb-mbd": obstacles2d.methods()["eb-mbd"],
         "default": ebmbd.EBMBD(num_samples=350, num_steps=100),
     }
+    if a.configs:
+        sys.path.insert(0, str(Path(__file__).parent))
+        from default_probe import configs
+
+        cfg = configs(350, 100)
+        methods = {name: cfg[name] for name in a.configs.split(",")}
     for name, m in methods.items():
         r = ebmbd.solve_batch(problem, m, seeds=range(a.seeds))
         fd = obstacles2d.final_distance(r.states)

@@ -80,7 +80,7 @@ class MBD(Method):
 
     def __post_init__(self):
         super().__post_init__()
-        if not (self.auto_temperature and self.temperature in ("auto", "ess")):
+        if not (self.auto_temperature and self.temperature in ("auto", "ess", "spread")):
             positive_float("temperature", self.temperature)
         if not 0 < self.beta_start <= self.beta_end < 1:
             raise ValueError(
@@ -217,6 +217,26 @@ def ess_weights(score: jnp.ndarray, extra: jnp.ndarray, valid: jnp.ndarray, frac
     return masked_softmax(logits(hi), valid)
 
 
+def spread_weights(cost: jnp.ndarray, extra: jnp.ndarray, valid: jnp.ndarray, quantile, lam) -> jnp.ndarray:
+    """Weights ∝ exp(-(J - J_min) / (λ (Q_q(J) - J_min)) + extra) over ``valid`` entries.
+
+    J_min and the q-quantile Q_q are taken over the valid entries of ``cost``; the
+    spread Q_q - J_min (the max - min if it is 0, else 1) makes the cost term invariant
+    to J -> aJ + b for every a > 0 and b. ``extra`` is added to the logits as it is
+    (the barrier's -b/λ). ``cost``, ``extra``, ``valid``: (N,). Returns (N,) weights
+    summing to 1 (uniform over all N if nothing is valid).
+    """
+    j = jnp.where(valid, cost, jnp.nan)
+    j_min = jnp.nanmin(j)
+    spread = jnp.nanquantile(j, quantile) - j_min
+    full = jnp.nanmax(j) - j_min
+    spread = jnp.where(spread > 0, spread, jnp.where(full > 0, full, 1.0))
+    spread = jnp.where(jnp.isfinite(spread), spread, 1.0)
+    z = jnp.where(valid, (cost - jnp.where(jnp.isfinite(j_min), j_min, 0.0)) / spread, 0.0)
+    logits = -z / lam + jnp.where(valid, extra, 0.0)
+    return masked_softmax(logits, valid & jnp.isfinite(logits))
+
+
 def correlated(z: jnp.ndarray, length: float) -> jnp.ndarray:
     """Smooth standard-normal draws z (N, H, ...) along axis 1 with a Gaussian kernel.
 
@@ -274,6 +294,8 @@ class EBMBD(MBD):
     output_rule: Literal["iterate", "lowest-cost"] | None = None
     barrier: Barrier = AdaptiveBarrier()
     target_ess: float = 0.05
+    spread_quantile: float = 0.5
+    spread_lambda: float = 0.05
     restore: bool = False
     safeguard: bool = False
     noise_correlation: float = 0.0
@@ -288,6 +310,9 @@ class EBMBD(MBD):
         if self.output_rule is None:
             object.__setattr__(self, "output_rule", "lowest-cost" if auto else "iterate")
         super().__post_init__()
+        if not 0 < self.spread_quantile <= 1:
+            raise ValueError(f"spread_quantile must be in (0, 1], got {self.spread_quantile}; a quantile")
+        positive_float("spread_lambda", self.spread_lambda)
         if not 0 < self.target_ess <= 1:
             raise ValueError(f"target_ess must be in (0, 1], got {self.target_ess}; a fraction")
         for nm in ("restore", "safeguard"):
@@ -317,6 +342,11 @@ class EBMBD(MBD):
             typical = jnp.where(jnp.isfinite(typical) & (typical > 0), typical, 1.0)
             b = j_hat - j
             w = boltzmann_weights(REFERENCE_COST * j / typical + b, AUTO_LAMBDA)
+        elif self.temperature == "spread":
+            # (J - J_min) / (λ_q (Q_q(J) - J_min)): invariant to the cost's scale and shift
+            b = j_hat - evaluation.cost
+            q, lam = self.spread_quantile, self.spread_lambda
+            w = spread_weights(evaluation.cost, -b / AUTO_LAMBDA, alive, q, lam)
         elif self.temperature == "ess":
             # exp(-J/λ - b) with μ dimensionless and λ set for a target effective sample size
             b = j_hat - evaluation.cost
