@@ -29,6 +29,7 @@ def configs(n: int, s: int) -> dict:
     fwi = dict(fallback_window=1.0, output_rule="iterate")
     rules = {"fw": fw, "fwi": fwi}
     return {
+        "default": ebmbd.EBMBD(**size),
         "mbd": ebmbd.MBD(**size),
         "paper": ebmbd.EBMBD(**size, **paper),
         "adaptive": ebmbd.EBMBD(**size, temperature=0.01, barrier=A()),
@@ -52,7 +53,25 @@ def configs(n: int, s: int) -> dict:
         "rel-sum-fwi": ebmbd.EBMBD(**size, temperature="auto", barrier=A(aggregation="sum"), **fwi),
         **{
             f"spr{q}-{lam}-{rule}": ebmbd.EBMBD(
-                **size, temperature="spread", spread_quantile=q, spread_lambda=lam, barrier=A(), **rules[rule]
+                **size,
+                temperature="cost-spread",
+                spread_quantile=q,
+                spread_lambda=lam,
+                barrier=A(),
+                **rules[rule],
+            )
+            for q in (0.1, 0.25, 0.5)
+            for lam in (0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2)
+            for rule in ("fw", "fwi")
+        },
+        **{
+            f"spa{q}-{lam}-{rule}": ebmbd.EBMBD(
+                **size,
+                temperature="spread",
+                spread_quantile=q,
+                spread_lambda=lam,
+                barrier=A(),
+                **rules[rule],
             )
             for q in (0.1, 0.25, 0.5)
             for lam in (0.01, 0.02, 0.05, 0.1, 0.2)
@@ -74,16 +93,19 @@ def main() -> None:
     for fam in a.families.split(","):
         tasks = [F.make_task(fam, s) for s in F.split_seeds("tune", a.seeds)]
         for name in names:
-            feas, arr, fd = [], [], []
+            feas, arr, fd, status = [], [], [], []
             t0 = time.time()
             for t, r in zip(tasks, suite.solve_tasks(tasks, cfg[name], len(tasks)), strict=True):
                 d = np.linalg.norm(r["states"][-1, :2] - t.target)
                 feas.append(bool(r["feasible"]))
                 arr.append(bool(r["feasible"]) and d <= t.threshold)
                 fd.append(d)
+                status.append(int(r["status"]))
             print(
                 f"{fam:40s} {name:12s} feasible {100 * np.mean(feas):5.1f}  arrived&feasible "
-                f"{100 * np.mean(arr):5.1f}  final dist {np.mean(fd):6.3f}  ({time.time() - t0:.0f}s)",
+                f"{100 * np.mean(arr):5.1f}  final dist {np.mean(fd):6.3f}  "
+                f"status {np.bincount(status, minlength=4).tolist()}  "
+                f"({time.time() - t0:.0f}s)",
                 flush=True,
             )
 

@@ -44,3 +44,33 @@ def test_spread_options_are_validated():
         ebmbd.EBMBD(temperature="spread", spread_quantile=0.0)
     with pytest.raises(ValueError, match="spread_lambda"):
         ebmbd.EBMBD(temperature="spread", spread_lambda=-1.0)
+
+
+def test_default_is_spread_temperature_with_iterate_output():
+    m = ebmbd.EBMBD(num_samples=8, num_steps=4)
+    assert (m.temperature, m.output_rule, m.fallback_window) == ("spread", "iterate", 1.0)
+    assert ebmbd.EBMBD(temperature="auto").output_rule == "lowest-cost"
+    paper = ebmbd.EBMBD(temperature=0.01, barrier=ebmbd.EmergingBarrier(c_max=0.8, kappa=0.31, mu=1.0))
+    assert (paper.output_rule, paper.fallback_window) == ("iterate", 0.1)
+    with pytest.raises(ValueError, match="temperature must be a positive number or one of"):
+        ebmbd.EBMBD(temperature="spred")
+
+
+def test_spread_temperature_weights_are_scale_free():
+    """Default weights: J -> aJ leaves them unchanged, and so does a constant added to the barrier."""
+    from ebmbd.problems import Evaluation
+
+    rng = np.random.default_rng(1)
+    cost = jnp.asarray(rng.gamma(3.0, 50.0, 32), jnp.float32)
+    b = jnp.asarray(rng.uniform(0, 2, 32), jnp.float32).at[:5].set(jnp.inf)  # 5 dead samples
+    m = ebmbd.EBMBD(num_samples=32, num_steps=4)
+    cons = jnp.zeros((32, 1))
+
+    def w(c, shift=0.0):
+        return np.asarray(m.weights(None, 0, Evaluation(c, cons), c + b + shift))
+
+    w0 = w(cost)
+    assert np.all(w0[:5] == 0) and abs(w0.sum() - 1) < 1e-5
+    np.testing.assert_allclose(w(10.0 * cost), w0, atol=1e-5)
+    np.testing.assert_allclose(w(0.1 * cost), w0, atol=1e-5)
+    np.testing.assert_allclose(w(cost, shift=4.6), w0, atol=1e-5)  # constraint x100: b shifts by μ log 100

@@ -43,6 +43,9 @@ from ebmbd.methods.base import Method, feasible_mask, masked_softmax, positive_f
 from ebmbd.noise import standard_normal
 from ebmbd.problems import Evaluation
 
+#: The temperature rules of ``EBMBD(temperature=...)`` besides a number.
+TEMPERATURE_RULES = ("spread", "auto", "cost-spread", "ess")
+
 
 class MBDState(NamedTuple):
     x: jnp.ndarray
@@ -80,7 +83,13 @@ class MBD(Method):
 
     def __post_init__(self):
         super().__post_init__()
-        if not (self.auto_temperature and self.temperature in ("auto", "ess", "spread")):
+        if self.auto_temperature and isinstance(self.temperature, str):
+            if self.temperature not in TEMPERATURE_RULES:
+                raise ValueError(
+                    f"temperature must be a positive number or one of {TEMPERATURE_RULES}, "
+                    f"got {self.temperature!r}"
+                )
+        else:
             positive_float("temperature", self.temperature)
         if not 0 < self.beta_start <= self.beta_end < 1:
             raise ValueError(
@@ -217,6 +226,17 @@ def ess_weights(score: jnp.ndarray, extra: jnp.ndarray, valid: jnp.ndarray, frac
     return masked_softmax(logits(hi), valid)
 
 
+def rescaled_cost(cost: jnp.ndarray, j_hat: jnp.ndarray, alive: jnp.ndarray) -> jnp.ndarray:
+    """J~ + b with J~ = ``REFERENCE_COST`` · J / median |J| (median over the alive samples), (N,).
+
+    ``j_hat`` = J + b is the augmented cost (+inf for dead samples); the barrier b is kept
+    as it is, so μ is in units of the rescaled cost.
+    """
+    typical = jnp.nanmedian(jnp.where(alive, jnp.abs(cost), jnp.nan))
+    typical = jnp.where(jnp.isfinite(typical) & (typical > 0), typical, 1.0)
+    return REFERENCE_COST * cost / typical + (j_hat - cost)
+
+
 def spread_weights(cost: jnp.ndarray, extra: jnp.ndarray, valid: jnp.ndarray, quantile, lam) -> jnp.ndarray:
     """Weights ∝ exp(-(J - J_min) / (λ (Q_q(J) - J_min)) + extra) over ``valid`` entries.
 
@@ -260,25 +280,35 @@ class EBMBD(MBD):
     The paper's configuration is explicit: ``EBMBD(temperature=0.01,
     barrier=ebmbd.presets.PAPER_2D_BARRIER)``, whose numeric temperature keeps
     ``fallback_window=0.1`` and ``output_rule="iterate"`` (``ebmbd.envs.obstacles2d.methods()``).
-    The defaults need no problem constant: ``temperature="auto"`` (scale-free in the cost), the
-    :class:`~ebmbd.barriers.AdaptiveBarrier` (offsets measured in the constraint's own
-    units) and, with a scale-free temperature (``"auto"`` or ``"ess"``),
-    ``fallback_window=1.0`` (an infeasible final iterate is replaced by the cheapest
-    feasible sample of the whole run) and ``output_rule="lowest-cost"``. With a numeric
-    temperature ``fallback_window`` and ``output_rule`` default to the base method's 0.1
-    and ``"iterate"``, so a configuration that names λ and its barrier is exactly the
-    one it was before these defaults (see ``docs/suite.md`` for what each measured).
+    The defaults need no problem constant: ``temperature="spread"`` (scale-free in the cost,
+    λ set by the spread of the samples' costs), the :class:`~ebmbd.barriers.AdaptiveBarrier`
+    (offsets measured in the constraint's own units), ``fallback_window=1.0`` (an infeasible
+    final iterate is replaced by the cheapest feasible sample of the whole run) and
+    ``output_rule="iterate"`` (a feasible final iterate is returned as it is). With
+    ``"auto"``, ``"ess"`` or ``"cost-spread"`` the output rule defaults to
+    ``"lowest-cost"`` and the window to 1.0. With a numeric temperature
+    ``fallback_window`` and ``output_rule`` default to the base method's 0.1 and
+    ``"iterate"``, so a configuration that names λ and its barrier is exactly the one it
+    was before these defaults (see ``docs/suite.md`` for what each measured).
 
     Attributes:
         barrier: the schedule of (c_s, μ_s); ``EmergingBarrier`` is the paper's,
             any :class:`ebmbd.barriers.Barrier` works.
         temperature: λ, a positive number (weights softmax(-Ĵ/λ), the authors' form), or
-            ``"auto"``: J is first rescaled to J̃ = 100 J / median|J| (median over the
-            alive samples of the step) and λ = 0.01, so that multiplying the cost by
-            any positive factor leaves the weights, hence the plan, unchanged (the
-            barrier's μ is then in units of the rescaled cost); or ``"ess"``: weights
-            ∝ exp(-J/λ - b) with λ set each step by bisection so that the effective
-            sample size is ``target_ess`` times the number of alive samples.
+            a rule that sets it from the samples of each step (alive samples only):
+
+            - ``"spread"`` (default): Ĵ' = 100 J / median|J| + b (as ``"auto"``), then
+              weights ∝ exp(-(Ĵ' - Ĵ'_min) / (λ_q (Q_q(Ĵ') - Ĵ'_min))), Q_q the
+              ``spread_quantile`` of Ĵ' and λ_q = ``spread_lambda``: the sample at the
+              q-quantile has logit -1/λ_q whatever the units of J, and the barrier keeps
+              the weight it has under ``"auto"`` (μ in units of the rescaled cost).
+            - ``"auto"``: J̃ = 100 J / median|J| and λ = 0.01, so that multiplying the
+              cost by any positive factor leaves the weights, hence the plan, unchanged.
+            - ``"cost-spread"``: weights ∝ exp(-(J - J_min) / (λ_q (Q_q(J) - J_min)) - b/0.01),
+              invariant to J -> aJ + c, with the barrier not rescaled.
+            - ``"ess"``: weights ∝ exp(-J/λ - b) with λ set each step by bisection so
+              that the effective sample size is ``target_ess`` times the number of alive samples.
+        spread_quantile, spread_lambda: q and λ_q of ``"spread"`` and ``"cost-spread"``.
         target_ess: see ``temperature="ess"``.
         restore: when every sample is dead, weight the samples by their margin
             (softmax of g at the ``target_ess`` effective sample size) instead of
@@ -289,13 +319,13 @@ class EBMBD(MBD):
             along the horizon with a Gaussian kernel of ℓ steps (unit variance per entry).
     """
 
-    temperature: float | str = "auto"
+    temperature: float | str = "spread"
     fallback_window: float | None = None
     output_rule: Literal["iterate", "lowest-cost"] | None = None
     barrier: Barrier = AdaptiveBarrier()
     target_ess: float = 0.05
     spread_quantile: float = 0.5
-    spread_lambda: float = 0.05
+    spread_lambda: float = 0.1
     restore: bool = False
     safeguard: bool = False
     noise_correlation: float = 0.0
@@ -308,7 +338,8 @@ class EBMBD(MBD):
         if self.fallback_window is None:  # resolved here, so the dataclass holds the value in force
             object.__setattr__(self, "fallback_window", 1.0 if auto else 0.1)
         if self.output_rule is None:
-            object.__setattr__(self, "output_rule", "lowest-cost" if auto else "iterate")
+            rule = "lowest-cost" if auto and self.temperature != "spread" else "iterate"
+            object.__setattr__(self, "output_rule", rule)
         super().__post_init__()
         if not 0 < self.spread_quantile <= 1:
             raise ValueError(f"spread_quantile must be in (0, 1], got {self.spread_quantile}; a quantile")
@@ -336,13 +367,13 @@ class EBMBD(MBD):
     def weights(self, state, k, evaluation, j_hat):
         alive = jnp.isfinite(j_hat)
         if self.temperature == "auto":
-            # J in units of its typical size: J~ = REFERENCE_COST · J / median |J| over the alive samples
-            j = evaluation.cost
-            typical = jnp.nanmedian(jnp.where(alive, jnp.abs(j), jnp.nan))
-            typical = jnp.where(jnp.isfinite(typical) & (typical > 0), typical, 1.0)
-            b = j_hat - j
-            w = boltzmann_weights(REFERENCE_COST * j / typical + b, AUTO_LAMBDA)
+            w = boltzmann_weights(rescaled_cost(evaluation.cost, j_hat, alive), AUTO_LAMBDA)
         elif self.temperature == "spread":
+            # J~ + b in units of its own spread over the alive samples
+            q, lam = self.spread_quantile, self.spread_lambda
+            j_auto = rescaled_cost(evaluation.cost, j_hat, alive)
+            w = spread_weights(j_auto, jnp.zeros_like(j_auto), alive, q, lam)
+        elif self.temperature == "cost-spread":
             # (J - J_min) / (λ_q (Q_q(J) - J_min)): invariant to the cost's scale and shift
             b = j_hat - evaluation.cost
             q, lam = self.spread_quantile, self.spread_lambda
