@@ -30,6 +30,8 @@ def configs(n: int, s: int) -> dict:
     rules = {"fw": fw, "fwi": fwi}
     return {
         "default": ebmbd.EBMBD(**size),
+        **{f"default-mu{mu}": ebmbd.EBMBD(**size, barrier=A(mu=mu)) for mu in (0.1, 0.3, 3.0)},
+        **{f"default-alive{r}": ebmbd.EBMBD(**size, barrier=A(target_alive=r)) for r in (0.3, 0.7)},
         "mbd": ebmbd.MBD(**size),
         "paper": ebmbd.EBMBD(**size, **paper),
         "adaptive": ebmbd.EBMBD(**size, temperature=0.01, barrier=A()),

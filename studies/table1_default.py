@@ -1,5 +1,6 @@
 """Research probe: ``ebmbd.EBMBD(num_samples=350, num_steps=100)`` (every other argument at its
-default) on the paper's Table I task, beside the paper's configuration, seeds 0..N-1.
+default) on the paper's Table I task, beside the paper's configuration, seeds 0..N-1
+(``--start`` shifts them).
 
     PYTHONPATH=src python studies/table1_default.py --seeds 50
     PYTHONPATH=src python studies/table1_default.py --seeds 20 --configs rel-fw,spr0.5-0.05-fwi
@@ -24,6 +25,7 @@ from ebmbd.envs import obstacles2d
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=50)
+    ap.add_argument("--start", type=int, default=0, help="first seed (seeds start..start+N-1)")
     ap.add_argument("--configs", default="", help="extra configurations from studies/default_probe.py")
     a = ap.parse_args()
     problem = obstacles2d.problem()
@@ -38,7 +40,7 @@ def main() -> None:
         cfg = configs(350, 100)
         methods = {name: cfg[name] for name in a.configs.split(",")}
     for name, m in methods.items():
-        r = ebmbd.solve_batch(problem, m, seeds=range(a.seeds))
+        r = ebmbd.solve_batch(problem, m, seeds=range(a.start, a.start + a.seeds))
         fd = obstacles2d.final_distance(r.states)
         print(
             f"{name:14s} feasible {100 * np.mean(r.feasible):5.1f} %  mean cost {np.mean(r.cost):7.1f}  "
