@@ -353,8 +353,9 @@ def figure(out: Path, rows: dict, fams: list[str], names: list[str]) -> None:
                     continue
                 xs.append(i + (j - (len(names) - 1) / 2) * width)
                 ys.append(r[f"{key}_pct"])
-                lo.append(r[f"{key}_pct"] - r[f"{key}_ci95"][0])
-                hi.append(r[f"{key}_ci95"][1] - r[f"{key}_pct"])
+                # max(0, .): a Wilson bound at 100 % can round to just below 100
+                lo.append(max(0.0, r[f"{key}_pct"] - r[f"{key}_ci95"][0]))
+                hi.append(max(0.0, r[f"{key}_ci95"][1] - r[f"{key}_pct"]))
             ax.bar(xs, ys, width, yerr=[lo, hi], capsize=2, label=LABELS[m])
         ax.set_ylabel(f"{key} %")
         ax.set_ylim(0, 105)
