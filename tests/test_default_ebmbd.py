@@ -1,0 +1,76 @@
+"""The default EB-MBD's options: the spread temperature and the output rules, in closed form."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import ebmbd
+from ebmbd.methods.mbd import spread_weights
+
+
+def test_spread_weights_closed_form():
+    # J = (3, 1, 2, dead); J_min = 1, median of (3, 1, 2) = 2, spread 1: w ∝ exp(-(J - 1) / λ)
+    cost = jnp.array([3.0, 1.0, 2.0, 0.0])
+    valid = jnp.array([True, True, True, False])
+    w = np.asarray(spread_weights(cost, jnp.zeros(4), valid, 0.5, 0.5))
+    expect = np.exp(-np.array([2.0, 0.0, 1.0]) / 0.5)
+    np.testing.assert_allclose(w[:3], expect / expect.sum(), rtol=1e-6)
+    assert w[3] == 0.0
+
+
+@pytest.mark.parametrize("a, b", [(10.0, 0.0), (0.1, 0.0), (1.0, 1e3), (7.0, -5.0)])
+def test_spread_weights_invariant_to_affine_cost(a, b):
+    rng = np.random.default_rng(0)
+    cost = rng.gamma(2.0, 3.0, 64).astype(np.float32)
+    extra = -rng.uniform(0, 3, 64).astype(np.float32)  # the barrier term, unchanged by the cost's units
+    valid = rng.uniform(size=64) > 0.2
+    for q in (0.1, 0.5):
+        w0 = spread_weights(jnp.asarray(cost), jnp.asarray(extra), jnp.asarray(valid), q, 0.05)
+        w1 = spread_weights(jnp.asarray(a * cost + b), jnp.asarray(extra), jnp.asarray(valid), q, 0.05)
+        np.testing.assert_allclose(np.asarray(w0), np.asarray(w1), atol=1e-5)
+
+
+def test_spread_weights_equal_costs_and_nothing_valid():
+    w = np.asarray(spread_weights(jnp.full(4, 5.0), jnp.zeros(4), jnp.ones(4, bool), 0.5, 0.05))
+    np.testing.assert_allclose(w, 0.25)
+    w = np.asarray(spread_weights(jnp.arange(4.0), jnp.zeros(4), jnp.zeros(4, bool), 0.5, 0.05))
+    np.testing.assert_allclose(w, 0.25)
+
+
+def test_spread_options_are_validated():
+    with pytest.raises(ValueError, match="spread_quantile"):
+        ebmbd.EBMBD(temperature="spread", spread_quantile=0.0)
+    with pytest.raises(ValueError, match="spread_lambda"):
+        ebmbd.EBMBD(temperature="spread", spread_lambda=-1.0)
+
+
+def test_default_is_spread_temperature_with_iterate_output():
+    m = ebmbd.EBMBD(num_samples=8, num_steps=4)
+    assert (m.temperature, m.output_rule, m.fallback_window) == ("spread", "iterate", 1.0)
+    assert ebmbd.EBMBD(temperature="auto").output_rule == "lowest-cost"
+    paper = ebmbd.EBMBD(temperature=0.01, barrier=ebmbd.EmergingBarrier(c_max=0.8, kappa=0.31, mu=1.0))
+    assert (paper.output_rule, paper.fallback_window) == ("iterate", 0.1)
+    with pytest.raises(ValueError, match="temperature must be a positive number or one of"):
+        ebmbd.EBMBD(temperature="spred")
+
+
+def test_spread_temperature_weights_are_scale_free():
+    """Default weights: J -> aJ leaves them unchanged, and so does a constant added to the barrier."""
+    from ebmbd.problems import Evaluation
+
+    rng = np.random.default_rng(1)
+    cost = jnp.asarray(rng.gamma(3.0, 50.0, 32), jnp.float32)
+    b = jnp.asarray(rng.uniform(0, 2, 32), jnp.float32).at[:5].set(jnp.inf)  # 5 dead samples
+    m = ebmbd.EBMBD(num_samples=32, num_steps=4)
+    cons = jnp.zeros((32, 1))
+
+    def w(c, shift=0.0):
+        return np.asarray(m.weights(None, 0, Evaluation(c, cons), c + b + shift))
+
+    w0 = w(cost)
+    assert np.all(w0[:5] == 0) and abs(w0.sum() - 1) < 1e-5
+    np.testing.assert_allclose(w(10.0 * cost), w0, atol=1e-5)
+    np.testing.assert_allclose(w(0.1 * cost), w0, atol=1e-5)
+    np.testing.assert_allclose(w(cost, shift=4.6), w0, atol=1e-5)  # constraint x100: b shifts by μ log 100
