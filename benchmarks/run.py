@@ -2,7 +2,8 @@
 
 Prints a table and writes JSON with:
 
-* 2D Table I (50 seeds, 350 samples, 100 steps, H = 70; the pure-JAX backend): compile time and time
+* 2D Table I (50 seeds, 350 samples, 100 steps, H = 70; the pure-JAX backend), with the paper's
+  configuration and with the default ``EBMBD(num_samples=350, num_steps=100)``: compile time and time
   per trajectory after compilation (the best of 3 batches), sampled trajectories (samples) and
   simulated steps per second, for the exact circle geometry and the
   certified SDF grid, each with the default threefry noise and with
@@ -63,9 +64,16 @@ def cpu_peak_gflops() -> tuple[float, str]:
 def bench_2d(out: dict) -> None:
     threefry = obstacles2d.methods()["eb-mbd"]
     fast = dataclasses.replace(threefry, noise="hash")
+    default = ebmbd.EBMBD(num_samples=threefry.num_samples, num_steps=threefry.num_steps)
     rows = {}
     for label, problem, method in (
         ("exact circles", obstacles2d.problem(), threefry),
+        ("exact circles, the default EBMBD", obstacles2d.problem(), default),
+        (
+            "exact circles, the default EBMBD, noise='hash'",
+            obstacles2d.problem(),
+            dataclasses.replace(default, noise="hash"),
+        ),
         ("SDF grid h=0.02", obstacles2d.problem(sdf_resolution=0.02), threefry),
         ("exact circles, noise='hash'", obstacles2d.problem(), fast),
         ("SDF grid h=0.02, noise='hash'", obstacles2d.problem(sdf_resolution=0.02), fast),
