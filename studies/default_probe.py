@@ -54,29 +54,20 @@ def configs(n: int, s: int) -> dict:
         "rel-fwi": ebmbd.EBMBD(**size, **rel, **fwi),
         "rel-sum-fwi": ebmbd.EBMBD(**size, temperature="auto", barrier=A(aggregation="sum"), **fwi),
         **{
-            f"spr{q}-{lam}-{rule}": ebmbd.EBMBD(
+            f"{prefix}{q}-{lam}-{rule}": ebmbd.EBMBD(
                 **size,
-                temperature="cost-spread",
+                temperature=temperature,
                 spread_quantile=q,
                 spread_lambda=lam,
                 barrier=A(),
                 **rules[rule],
             )
-            for q in (0.1, 0.25, 0.5)
-            for lam in (0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2)
-            for rule in ("fw", "fwi")
-        },
-        **{
-            f"spa{q}-{lam}-{rule}": ebmbd.EBMBD(
-                **size,
-                temperature="spread",
-                spread_quantile=q,
-                spread_lambda=lam,
-                barrier=A(),
-                **rules[rule],
+            for prefix, temperature, lams in (
+                ("spr", "cost-spread", (0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2)),
+                ("spa", "spread", (0.01, 0.02, 0.05, 0.1, 0.2)),
             )
             for q in (0.1, 0.25, 0.5)
-            for lam in (0.01, 0.02, 0.05, 0.1, 0.2)
+            for lam in lams
             for rule in ("fw", "fwi")
         },
     }
