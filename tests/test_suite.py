@@ -99,8 +99,8 @@ def test_suite_command_tiny_and_resume(tmp_path, capsys):
 
     out = tmp_path / "s"
     families = "circles-sparse/point/authors,blackbox-balls/d2"
-    argv = ["reproduce", "suite", "--out", str(out), "--samples", "8", "--steps", "4", "--seeds", "2",
-            "--families", families, "--methods", "mbd,eb-mbd", "--variants-for", "eb-mbd"]  # fmt: skip
+    common = ["reproduce", "suite", "--out", str(out), "--steps", "4", "--seeds", "2", "--families", families]
+    argv = [*common, "--samples", "8", "--methods", "mbd,eb-mbd", "--variants-for", "eb-mbd"]
     assert cli.main(argv) == 0
     rows = json.loads((out / "suite.json").read_text())["rows"]
     fam = "circles-sparse/point/authors / cost x10"
@@ -112,5 +112,5 @@ def test_suite_command_tiny_and_resume(tmp_path, capsys):
     first = records[0].stat().st_mtime_ns
     assert cli.main([*argv, "--resume"]) == 0  # nothing left to solve: records untouched
     assert records[0].stat().st_mtime_ns == first
-    assert cli.main([*argv[:-2], "--methods", "mbd", "--samples", "16", "--resume"]) == 2
+    assert cli.main([*common, "--samples", "16", "--methods", "mbd", "--resume"]) == 2
     assert "other settings" in capsys.readouterr().err
