@@ -30,7 +30,6 @@ WORKER_ENV = (
     "JAX_COMPILATION_CACHE_DIR",
     "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS",
     "RAY_worker_niceness",
-    "XLA_FLAGS",
 )
 
 
