@@ -13,11 +13,11 @@ distance between a line segment and an axis-aligned box, computed exactly.
 Every primitive also has a structure-of-arrays form (``*_soa``, one array per
 coordinate), which the task uses: XLA fuses elementwise code on separate
 coordinate arrays into vectorised loops several times faster than code that
-slices a trailing axis of 3. The task's obstacle boxes and the hull's edges are
-unrolled in Python, one elementwise pass each with the box as constants, on flat
-arrays of states: g for 700 x 101 states takes 9 ms instead of 32 ms with boxes on
-a trailing axis (``benchmarks/uvms_rollout.py``), at the price of a larger XLA
-program (a UVMS solve compiles in about 20 s instead of 4 s).
+slices a trailing axis of 3. The task's obstacle boxes (and the hull's edges and
+the shell's corners) go on a leading axis of these arrays, (K, states): one
+elementwise pass for all of them, with the boxes as constants. Unrolling the
+boxes in Python instead gives the same values but a program about ten times
+larger, which XLA compiles and runs several times slower.
 
 Exterior distances are exact (up to float32 rounding). Inside contact the value
 is minus the penetration depth of the segment (the smallest translation that
@@ -194,21 +194,26 @@ def capsule_boxes_distance(
     Returns:
         (...,) the minimum over the boxes of :func:`capsule_box_distance`.
 
-    One elementwise pass per box with its centre and sizes as constants, on arrays of the
-    capsules' shape (no trailing axis of W, which XLA vectorises poorly); the terms of the
-    capsule's direction are shared by every box.
+    The W boxes go on a new leading axis, (W, ...), so the distance is one elementwise pass
+    vectorised along the capsules' own (long) axis; a trailing axis of W would vectorise
+    poorly. The terms of the capsule's direction are shared by every box.
     """
     seg = direction([2.0 * half_length * axis[i] for i in range(3)])
     start = [centre[i] - half_length * axis[i] for i in range(3)]
-    boxes = zip(np.asarray(box_centre, float), np.asarray(box_half, float), strict=True)
-    dist = functools.reduce(
-        jnp.minimum,
-        (
-            _segment_box_soa([start[i] - bc[i] for i in range(3)], seg, [float(x) for x in bh])
-            for bc, bh in boxes
-        ),
-    )
-    return dist - radius
+    box_centre, box_half = _columns(box_centre, start[0]), _columns(box_half, start[0])
+    dist = _segment_box_soa([start[i] - box_centre[i] for i in range(3)], seg, box_half)
+    return jnp.min(dist, axis=0) - radius
+
+
+def _columns(points: np.ndarray, like: jnp.ndarray) -> list:
+    """(K, 3) constants -> 3 arrays of shape (K, 1, ..., 1), dtype of ``like``, broadcasting as (K, *like.shape).
+
+    The K boxes (or corners, or edges) go on a new leading axis: every operation is then
+    one elementwise pass over (K, *like.shape), vectorised along the long last axis.
+    """
+    points = np.asarray(points, np.float64)
+    shape = (points.shape[0],) + (1,) * jnp.ndim(like)
+    return [jnp.asarray(points[:, i].reshape(shape), jnp.result_type(like)) for i in range(3)]
 
 
 def box_corners(half: np.ndarray) -> np.ndarray:
@@ -250,23 +255,25 @@ def box_box_distance_soa(c: list, r: list, half: np.ndarray, box_centre: np.ndar
     """:func:`box_box_distance` on a structure of arrays: ``c`` is 3 arrays (...,), ``r`` 3 x 3 of them."""
     bc = np.asarray(box_centre, np.float64)
     box_h = [float(x) for x in box_half]
+    like = c[0] + r[0][0]
     starts, ends = box_edges(half)
-    # Edges of the moving box, in the static box frame: start c + R s - box_centre, direction
-    # R (e - s) = 2 h_j R[:, j] for an edge along the box's axis j (4 edges share it).
-    directions = [direction([2.0 * float(half[j]) * r[i][j] for i in range(3)]) for j in range(3)]
     parts = []
-    for s, e in zip(starts, ends, strict=True):
-        along = int(np.flatnonzero(e != s)[0])
-        start = [c[i] - bc[i] + sum(r[i][j] * float(s[j]) for j in range(3)) for i in range(3)]
-        parts.append(_segment_box_soa(start, directions[along], box_h))
-    # Corners of the static box, in the moving box frame: R^T (p - c). Every closest pair not
-    # involving an edge of the moving box involves a corner of the static box (corner to face).
-    for p in box_corners(box_half) + bc:
-        q = [
-            jnp.abs(sum(r[i][j] * (float(p[i]) - c[i]) for i in range(3))) - float(half[j]) for j in range(3)
-        ]
-        outside = jnp.sqrt(sum(jnp.maximum(qj, 0.0) ** 2 for qj in q))
-        parts.append(outside + jnp.minimum(jnp.maximum(jnp.maximum(q[0], q[1]), q[2]), 0.0))
+    # Edges of the moving box, in the static box frame: start c + R s - box_centre, direction
+    # R (e - s) = 2 h_j R[:, j]. The 4 edges along the box's axis j share that direction and
+    # are measured together, on a leading axis of 4.
+    for j in range(3):
+        seg = direction([2.0 * float(half[j]) * r[i][j] for i in range(3)])
+        along = [int(np.flatnonzero(e != s)[0]) == j for s, e in zip(starts, ends, strict=True)]
+        s_j = _columns(starts[np.array(along)], like)
+        start = [c[i] - bc[i] + sum(r[i][k] * s_j[k] for k in range(3)) for i in range(3)]
+        parts.append(jnp.min(_segment_box_soa(start, seg, box_h), axis=0))
+    # Corners of the static box, in the moving box frame: R^T (p - c), on a leading axis of 8.
+    # Every closest pair not involving an edge of the moving box involves a corner of the
+    # static box (corner to face).
+    p = _columns(box_corners(box_half) + bc, like)
+    q = [jnp.abs(sum(r[i][j] * (p[i] - c[i]) for i in range(3))) - float(half[j]) for j in range(3)]
+    outside = jnp.sqrt(sum(jnp.maximum(qj, 0.0) ** 2 for qj in q))
+    parts.append(jnp.min(outside + jnp.minimum(jnp.maximum(jnp.maximum(q[0], q[1]), q[2]), 0.0), axis=0))
     return functools.reduce(jnp.minimum, parts)
 
 
