@@ -1,0 +1,74 @@
+"""The default ``ebmbd.EBMBD`` on the UVMS task, against Table II's configured EB-MBD, at the fast budget.
+
+Every configuration runs 128 samples x 60 steps x horizon 100 (the size of ``ebmbd.presets.UVMS_BUDGET``):
+
+* ``table2``: ``uvms.methods()["eb-mbd"]``, the fixed emerging schedule of Table II
+  (c_max = 0.1 m, kappa = 0.3, mu = 5, lambda = 2, lowest-cost output, hash noise);
+* ``default``: ``ebmbd.EBMBD(num_samples=128, num_steps=60)``, every other argument at
+  its default (nothing set for this task);
+* ``default-hash``: the default with ``noise="hash"``.
+
+Success = wrist inside the box at x_H and g >= 0 at every state; collided = g < 0 at
+some state of the returned plan (``SolveResult.extras["clearance"]``, every state
+x_0..x_H). Intervals are Wilson's 95 %.
+
+Usage::
+
+    python studies/uvms_default.py --seeds 0:50 [--configs table2,default,default-hash]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+import ebmbd
+from ebmbd import presets
+from ebmbd.envs import uvms
+from ebmbd.experiments.common import wilson_interval
+
+
+SAMPLES, STEPS = presets.UVMS_BUDGET["num_samples"], presets.UVMS_BUDGET["num_steps"]
+
+
+def configs() -> dict:
+    return {
+        "table2": uvms.methods()["eb-mbd"],
+        "default": ebmbd.EBMBD(num_samples=SAMPLES, num_steps=STEPS),
+        "default-hash": ebmbd.EBMBD(num_samples=SAMPLES, num_steps=STEPS, noise="hash"),
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--seeds", default="0:50", help="A:B, the solve seeds A..B-1")
+    p.add_argument("--configs", default="table2,default,default-hash")
+    a = p.parse_args()
+    lo, hi = (int(v) for v in a.seeds.split(":"))
+    seeds = range(lo, hi)
+    table = configs()
+    names = a.configs.split(",")
+    unknown = [n for n in names if n not in table]
+    if unknown:
+        raise SystemExit(f"unknown configs {unknown}; choose from {', '.join(table)}")
+    problem = uvms.problem()
+    print(f"UVMS, fast budget {SAMPLES} samples x {STEPS} steps, seeds {lo}-{hi - 1}")
+    for name in names:
+        t0 = time.perf_counter()
+        r = ebmbd.solve_batch(problem, table[name], seeds=seeds)
+        success = np.asarray(r.success, bool)
+        collided = np.min(np.asarray(r.extras["clearance"]), axis=-1) < 0
+        ci = wilson_interval(int(success.sum()), len(seeds))
+        print(
+            f"{name:13s} success {100 * success.mean():3.0f} % [{100 * ci[0]:.0f}-{100 * ci[1]:.0f}]  "
+            f"collided {100 * collided.mean():3.0f} %  feasible {100 * np.mean(r.feasible):3.0f} %  "
+            f"cost {np.mean(r.cost):6.1f}  final distance {np.mean(r.extras['final_distance']):.3f} m  "
+            f"({time.perf_counter() - t0:.0f} s)",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()
