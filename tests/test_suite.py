@@ -114,3 +114,13 @@ def test_suite_command_tiny_and_resume(tmp_path, capsys):
     assert records[0].stat().st_mtime_ns == first
     assert cli.main([*common, "--samples", "16", "--methods", "mbd", "--resume"]) == 2
     assert "other settings" in capsys.readouterr().err
+
+
+def test_shooting_reference_runs_on_family_tasks_and_is_checked_in_numpy():
+    tasks = [F.make_task("blackbox-balls/d2", s) for s in (1, 3)]
+    results = suite.solve_tasks(tasks, suite.methods(32, 8)["shooting-nlp"], batch=2)
+    for t, r in zip(tasks, results, strict=True):
+        ok, _ = C.feasible(t, r)
+        assert bool(r["feasible"]) == ok
+        assert ok, f"SLSQP from 4 starts should solve the 2D balls task {t.seed}"
+        assert r["cost"] >= 0 and r["x"].shape == (2,)

@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from functools import partial
 from pathlib import Path
 
 import jax
@@ -33,18 +34,28 @@ from ebmbd.envs import families as F
 from ebmbd.experiments import arguments, common
 
 METHODS = ("mbd", "eb-mbd-paper", "eb-mbd", "mppi", "cem")
+#: Reference solvers, run only when named in ``--methods``: they enter "cost / best".
+REFERENCES = ("shooting-nlp", "eb-mbd-10x")
 LABELS = {
     "mbd": "MBD",
     "eb-mbd-paper": "EB-MBD (paper schedule)",
     "eb-mbd": "EB-MBD (default)",
     "mppi": "MPPI",
     "cem": "CEM",
+    "shooting-nlp": "SLSQP shooting, 4 starts",
+    "eb-mbd-10x": "EB-MBD (default), 10x samples",
 }
 
 
 def methods(num_samples: int, num_steps: int) -> dict:
-    """The suite's methods at ``num_samples`` x ``num_steps``; ``"eb-mbd"`` is ``EBMBD`` with its defaults."""
+    """The suite's methods at ``num_samples`` x ``num_steps``; ``"eb-mbd"`` is ``EBMBD`` with its defaults.
+
+    The references: ``"shooting-nlp"`` (:class:`ebmbd.methods.shooting.ShootingNLP`, SLSQP
+    on the decision with JAX gradients from 4 random starts) and ``"eb-mbd-10x"`` (the
+    default EB-MBD with 10 times the samples).
+    """
     from ebmbd.methods import CEM, EBMBD, MBD, MPPI
+    from ebmbd.methods.shooting import ShootingNLP
     from ebmbd.presets import PAPER_2D_BARRIER
 
     size = dict(num_samples=num_samples, num_steps=num_steps)
@@ -54,6 +65,8 @@ def methods(num_samples: int, num_steps: int) -> dict:
         "eb-mbd": EBMBD(**size),
         "mppi": MPPI(**size),
         "cem": CEM(**size),
+        "shooting-nlp": ShootingNLP(starts=4),
+        "eb-mbd-10x": EBMBD(num_samples=10 * num_samples, num_steps=num_steps),
     }
 
 
@@ -88,10 +101,13 @@ def solve_tasks(tasks: list[F.Task], method, batch: int) -> list[dict]:
     (2D) or ``x`` (black-box) and ``runtime_s`` (the batch's wall time over its tasks,
     compilation excluded).
     """
+    from ebmbd.methods.shooting import ShootingNLP
     from ebmbd.solver import _keys, run
 
     template = tasks[0].problem
     key = (tasks[0].family.partition(" / ")[0], method, batch)
+    if isinstance(method, ShootingNLP):
+        return _solve_tasks_shooting(tasks, method, key)
 
     def one(params, k):
         out = run(_rebuild(template, params), method, k)
@@ -119,6 +135,41 @@ def solve_tasks(tasks: list[F.Task], method, batch: int) -> list[dict]:
     return results
 
 
+def _solve_tasks_shooting(tasks: list[F.Task], method, key) -> list[dict]:
+    """``ShootingNLP`` on each task in turn; its functions compiled once per family, arrays as arguments."""
+    from ebmbd.barriers import aggregate_margin
+    from ebmbd.result import STATUS_INFEASIBLE, STATUS_ITERATE
+
+    template = tasks[0].problem
+    fns = _COMPILED.get(key)
+    if fns is None:
+
+        def evaluate(params, y):
+            return _rebuild(template, params).evaluate(y[None])
+
+        def final(params, y):
+            ev = evaluate(params, y)
+            return ev.cost[0], aggregate_margin(ev.constraints)[0], _rebuild(template, params).outputs(y)
+
+        fns = (
+            jax.jit(jax.value_and_grad(lambda p, y: evaluate(p, y).cost[0], argnums=1)),
+            jax.jit(lambda p, y: evaluate(p, y).constraints[0]),
+            jax.jit(jax.jacrev(lambda p, y: evaluate(p, y).constraints[0], argnums=1)),
+            jax.jit(final),
+        )
+        _COMPILED[key] = fns
+    results = []
+    for t in tasks:
+        params = jax.tree.map(lambda a: jnp.asarray(a, jnp.float32), _params(t))
+        bound = tuple(partial(f, params) for f in fns)
+        r = method.solve_with(bound, tuple(template.decision_shape), t.seed)
+        out = {k: np.asarray(v) for k, v in r.items() if k not in ("outputs",)}
+        out.update({k: np.asarray(v) for k, v in r["outputs"].items()})
+        out["status"] = STATUS_ITERATE if r["feasible"] else STATUS_INFEASIBLE
+        results.append(out)
+    return results
+
+
 # ---------------------------------------------------------------------------
 # the command
 # ---------------------------------------------------------------------------
@@ -132,7 +183,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--samples", type=int, default=350, help="samples per step (default 350)")
     p.add_argument("--steps", type=int, default=100, help="steps (default 100)")
     p.add_argument(
-        "--methods", default=",".join(METHODS), help="comma-separated subset of " + ",".join(METHODS)
+        "--methods",
+        default=",".join(METHODS),
+        help=f"comma-separated subset of {','.join(METHODS)} (default: all), and the references "
+        f"{','.join(REFERENCES)}",
     )
     p.add_argument("--families", default=None, help="comma-separated base families (default: all)")
     p.add_argument("--no-variants", action="store_true", help="skip the cost and constraint scale variants")
@@ -200,9 +254,9 @@ def main(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     names = [m.strip() for m in args.methods.split(",") if m.strip()]
-    unknown = [m for m in names if m not in METHODS]
+    unknown = [m for m in names if m not in METHODS + REFERENCES]
     if unknown:
-        raise ValueError(f"unknown method(s) {unknown}; choose from {', '.join(METHODS)}")
+        raise ValueError(f"unknown method(s) {unknown}; choose from {', '.join(METHODS + REFERENCES)}")
     for nm in ("seeds", "samples", "steps"):
         if getattr(args, nm) <= 0:
             raise ValueError(f"--{nm} must be positive, got {getattr(args, nm)}")
