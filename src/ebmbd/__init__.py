@@ -7,6 +7,7 @@ from ebmbd import noise, presets
 from ebmbd.barriers import AdaptiveBarrier, Barrier, EmergingBarrier
 from ebmbd.methods import CEM, DPCCMBD, EBMBD, MBD, MPPI, REGISTRY, Method, ProjectedMBD, get_method
 from ebmbd.methods.nlp import DirectNLP, solve_direct
+from ebmbd.methods.shooting import ShootingNLP
 from ebmbd.problems import Evaluation, Problem, TrajectoryProblem
 from ebmbd.result import History, SolveResult
 from ebmbd.solver import clear_cache, solve, solve_batch
@@ -26,6 +27,7 @@ __all__ = [
     "MPPI",
     "CEM",
     "DirectNLP",
+    "ShootingNLP",
     "solve_direct",
     "Method",
     "REGISTRY",
