@@ -269,3 +269,61 @@ def test_window_is_the_documented_0_14_by_0_14_m_and_the_front_face_has_no_gaps(
     # and the top and bottom pieces reach the shell's top and bottom
     shell_half = model.geom("shell").size
     assert pt[2] + st[2] == pytest.approx(shell_half[2]) and pb[2] - sb[2] == pytest.approx(-shell_half[2])
+
+
+LAYOUTS = [
+    uvms.BoxLayout(shift=(0.1, -0.15, 0.05)),
+    uvms.BoxLayout(window=0.2),
+    uvms.BoxLayout(window=0.1, quarter_turns=1),
+]
+
+
+def test_default_layout_is_the_xml_box(model):
+    same = uvms.load_model(layout=uvms.BoxLayout())
+    for n in (*task.WALLS, "shell"):
+        np.testing.assert_allclose(same.geom(n).pos, model.geom(n).pos, atol=1e-12)
+        np.testing.assert_allclose(same.geom(n).size, model.geom(n).size, atol=1e-12)
+    a, b = task.task_geometry(model), task.task_geometry(same)
+    np.testing.assert_allclose(a.box_inner_half, b.box_inner_half, atol=1e-12)
+    np.testing.assert_allclose(a.target, b.target, atol=1e-12)
+
+
+@pytest.mark.parametrize("layout", LAYOUTS, ids=["moved", "window-0.2", "turned-window-0.1"])
+def test_box_layouts_keep_the_clearance_exact_and_the_window_open(layout):
+    """A moved, resized or turned box: g still equals mj_geomDistance, and the window has its size."""
+    m = uvms.load_model(layout=layout)
+    geo = task.task_geometry(m)
+    np.testing.assert_allclose(geo.box_inner_half, [0.2, 0.2, 0.15], atol=1e-9)
+    assert np.linalg.norm(geo.target - geo.box_centre) == pytest.approx(0.14, abs=1e-9)
+    d = mujoco.MjData(m)
+    clearance = jax.jit(lambda s: task.clearance(s, geo))
+    compared = 0
+    for q in _random_configurations(m, geo, np.random.default_rng(2), 40):
+        d.qpos[:] = q
+        mujoco.mj_forward(m, d)
+        got = np.asarray(clearance(jnp.asarray(d.sensordata[None], jnp.float32)))[0]
+        for i, part in enumerate(task.CONSTRAINT_NAMES):
+            obstacles = ["shell"] if part == "hull" else list(task.WALLS)
+            ref = min(
+                mujoco.mj_geomDistance(m, d, m.geom(part).id, m.geom(o).id, 10.0, None) for o in obstacles
+            )
+            if got[i] > 1e-4:
+                assert got[i] == pytest.approx(ref, abs=1e-5), part
+                compared += 1
+    assert compared > 50
+    # A point moving from the target straight out through the window's centre touches no wall.
+    out = (geo.target - geo.box_centre) / np.linalg.norm(geo.target - geo.box_centre)
+    ts = np.linspace(0.0, 0.2, 201)[:, None]
+    pts = jnp.asarray(geo.target + ts * out, jnp.float32)
+    walls = [geometry.box_sdf(pts - jnp.asarray(c, jnp.float32), jnp.asarray(h, jnp.float32)) for c, h in
+             zip(geo.wall_centre, geo.wall_half, strict=True)]  # fmt: skip
+    assert float(jnp.min(jnp.stack(walls))) == pytest.approx(layout.window / 2, abs=1e-6)
+
+
+def test_bad_layouts_are_named():
+    with pytest.raises(ValueError, match="window"):
+        uvms.BoxLayout(window=0.5)
+    with pytest.raises(ValueError, match="shift"):
+        uvms.BoxLayout(shift=(0.0, 1.0))
+    with pytest.raises(TypeError, match="BoxLayout"):
+        uvms.load_model(layout={"window": 0.2})

@@ -64,9 +64,68 @@ JOINT_SCALE = 0.5  # rad/s per unit of y
 CONTROL_WEIGHTS = (0.01,) * NUM_THRUSTERS + (0.1,) * 3  # Λ's diagonal
 
 
-def load_model(timestep: float | None = None) -> mujoco.MjModel:
-    """The compiled ``uvms.xml``; ``timestep`` overrides its 0.03 s."""
-    model = mujoco.MjModel.from_xml_path(str(MODEL_PATH))
+@dataclass(frozen=True)
+class BoxLayout:
+    """Where the obstacle is and how large its window is (a task variant).
+
+    Attributes:
+        shift: (dx, dy, dz) m added to the box's position in ``uvms.xml`` (0.9, 0.2, -0.35).
+        window: the side of the square window, m (0.14 in the paper).
+        quarter_turns: the box turned by this many quarter turns about the vertical axis
+            (1: the window faces -y instead of -x). Its walls stay axis aligned, as the
+            analytic clearance needs.
+    """
+
+    shift: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    window: float = 0.14
+    quarter_turns: int = 0
+
+    def __post_init__(self):
+        if len(self.shift) != 3 or not all(np.isfinite(v) for v in self.shift):
+            raise ValueError(f"shift must be 3 finite numbers (m), got {self.shift!r}")
+        if not 0.02 <= self.window <= 0.3:
+            raise ValueError(
+                f"window must be in [0.02, 0.3] m (the box face is 0.44 x 0.34 m), got {self.window}"
+            )
+        if isinstance(self.quarter_turns, bool) or not isinstance(self.quarter_turns, int):
+            raise ValueError(f"quarter_turns must be an integer, got {self.quarter_turns!r}")
+
+
+def _apply_layout(spec: mujoco.MjSpec, layout: BoxLayout) -> None:
+    """Move the box, resize its window and turn it in ``spec`` (in place)."""
+    box = spec.body("box")
+    box.pos = np.asarray(box.pos) + np.asarray(layout.shift, float)
+    w = layout.window / 2
+    face_y, face_z = 0.22, 0.17  # half extents of the window's face, uvms.xml
+    frames = {
+        "front_top": ((-0.21, 0.0, (w + face_z) / 2), (0.01, face_y, (face_z - w) / 2)),
+        "front_bottom": ((-0.21, 0.0, -(w + face_z) / 2), (0.01, face_y, (face_z - w) / 2)),
+        "front_left": ((-0.21, (w + face_y) / 2, 0.0), (0.01, (face_y - w) / 2, w)),
+        "front_right": ((-0.21, -(w + face_y) / 2, 0.0), (0.01, (face_y - w) / 2, w)),
+    }
+    for name, (pos, size) in frames.items():
+        g = spec.geom(name)
+        g.pos, g.size = np.array(pos), np.array(size)
+    turns = layout.quarter_turns % 4
+    for _ in range(turns):  # (x, y, z) -> (-y, x, z); sizes swap x and y
+        for el in [*(spec.geom(n) for n in (*task.WALLS, "shell")), spec.site("target")]:
+            x, y, z = np.asarray(el.pos)
+            el.pos = np.array([-y, x, z])
+            if hasattr(el, "type") and el.type == mujoco.mjtGeom.mjGEOM_BOX:
+                sx, sy, sz = np.asarray(el.size)
+                el.size = np.array([sy, sx, sz])
+
+
+def load_model(timestep: float | None = None, layout: BoxLayout | None = None) -> mujoco.MjModel:
+    """The compiled ``uvms.xml``; ``timestep`` overrides its 0.03 s, ``layout`` moves the box."""
+    if layout is None:
+        model = mujoco.MjModel.from_xml_path(str(MODEL_PATH))
+    else:
+        if not isinstance(layout, BoxLayout):
+            raise TypeError(f"layout must be an ebmbd.envs.uvms.BoxLayout, got {type(layout).__name__}")
+        spec = mujoco.MjSpec.from_file(str(MODEL_PATH))
+        _apply_layout(spec, layout)
+        model = spec.compile()
     if timestep is not None:
         if not (np.isfinite(timestep) and 0 < timestep <= 0.1):
             raise ValueError(f"timestep must be in (0, 0.1] s, got {timestep}")
@@ -155,6 +214,7 @@ def problem(
     arm_start: tuple[float, float, float] = ARM_START,
     control_weights=CONTROL_WEIGHTS,
     clearance: str = "analytic",
+    layout: BoxLayout | None = None,
     **backend_options,
 ) -> UVMSProblem:
     """The UVMS task of Table II.
@@ -167,11 +227,15 @@ def problem(
         control_weights: Λ's diagonal, 11 non-negative numbers.
         clearance: ``"analytic"`` (this module's hand-written problem, the default) or
             ``"mujoco"`` (:func:`generic_problem`: ``ebmbd.MujocoProblem`` with MuJoCo's distances).
+        layout: a :class:`BoxLayout` variant of the obstacle (analytic clearance only); None: the
+            paper's box.
         backend_options: passed to the backend, e.g. ``nthread=2`` for ``"mujoco"``.
     """
     if clearance not in ("analytic", "mujoco"):
         raise ValueError(f"clearance must be 'analytic' or 'mujoco', got {clearance!r}")
     if clearance == "mujoco":
+        if layout is not None:
+            raise ValueError("layout is supported with clearance='analytic' only")
         return generic_problem(
             backend,
             horizon,
@@ -188,7 +252,7 @@ def problem(
         raise ValueError(
             f"control_weights must be {ACTION_DIM} non-negative numbers, got {control_weights!r}"
         )
-    model = load_model(timestep)
+    model = load_model(timestep, layout)
     qpos0 = initial_qpos(model, tuple(arm_start))
     be = make_backend(backend, model, qpos0, **backend_options)
     scale = np.array([1.0 / THRUST_SCALE] * NUM_THRUSTERS + [1.0 / JOINT_SCALE] * 3)
@@ -255,4 +319,13 @@ def methods() -> dict:
     }
 
 
-__all__ = ["MODEL_PATH", "UVMSProblem", "problem", "generic_problem", "methods", "load_model", "initial_qpos"]
+__all__ = [
+    "MODEL_PATH",
+    "BoxLayout",
+    "UVMSProblem",
+    "problem",
+    "generic_problem",
+    "methods",
+    "load_model",
+    "initial_qpos",
+]

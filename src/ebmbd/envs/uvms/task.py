@@ -81,13 +81,13 @@ def task_geometry(model: mujoco.MjModel) -> TaskGeometry:
     if missing:
         raise ValueError(f"model lacks the sensors {missing}; use ebmbd/envs/uvms/uvms.xml")
     box = model.body("box").id
-    inner = np.array(
-        [
-            model.geom("wall_back").pos[0] - model.geom("wall_back").size[0],
-            model.geom("wall_left").pos[1] - model.geom("wall_left").size[1],
-            model.geom("wall_top").pos[2] - model.geom("wall_top").size[2],
-        ]
-    )
+    # The interior's half extent along each axis: the nearest inner face of the walls that are
+    # thin along that axis (whichever way the box is turned).
+    inner = np.full(3, np.inf)
+    for n in WALLS:
+        rel, size = data.geom(n).xpos - data.xpos[box], model.geom(n).size
+        axis = int(np.argmin(size))
+        inner[axis] = min(inner[axis], abs(rel[axis]) - size[axis])
     return TaskGeometry(
         target=data.site("target").xpos.copy(),
         box_centre=data.xpos[box].copy(),
