@@ -8,6 +8,11 @@ Every configuration runs 128 samples x 60 steps x horizon 100 (the size of ``ebm
   its default (nothing set for this task);
 * ``default-hash``: the default with ``noise="hash"``.
 
+``--layouts`` runs each on variants of the obstacle (``uvms.BoxLayout``): ``paper`` (the
+box of Table II), ``ahead`` (moved 0.2 m to -y, straight ahead of the vehicle), ``far-high``
+(0.15 m further and 0.1 m higher), ``window-0.18`` and ``window-0.12`` (the window's side),
+``turned`` (a quarter turn: the window faces -y).
+
 Success = wrist inside the box at x_H and g >= 0 at every state; collided = g < 0 at
 some state of the returned plan (``SolveResult.extras["clearance"]``, every state
 x_0..x_H). Intervals are Wilson's 95 %.
@@ -15,6 +20,8 @@ x_0..x_H). Intervals are Wilson's 95 %.
 Usage::
 
     python studies/uvms_default.py --seeds 0:50 [--configs table2,default,default-hash]
+    python studies/uvms_default.py --seeds 0:10 --configs table2,default \\
+        --layouts ahead,far-high,window-0.18,window-0.12,turned
 """
 
 from __future__ import annotations
@@ -29,8 +36,17 @@ from ebmbd import presets
 from ebmbd.envs import uvms
 from ebmbd.experiments.common import wilson_interval
 
-
 SAMPLES, STEPS = presets.UVMS_BUDGET["num_samples"], presets.UVMS_BUDGET["num_steps"]
+
+
+LAYOUTS = {
+    "paper": None,
+    "ahead": uvms.BoxLayout(shift=(0.0, -0.2, 0.0)),
+    "far-high": uvms.BoxLayout(shift=(0.15, 0.0, 0.1)),
+    "window-0.18": uvms.BoxLayout(window=0.18),
+    "window-0.12": uvms.BoxLayout(window=0.12),
+    "turned": uvms.BoxLayout(quarter_turns=1),
+}
 
 
 def configs() -> dict:
@@ -45,6 +61,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seeds", default="0:50", help="A:B, the solve seeds A..B-1")
     p.add_argument("--configs", default="table2,default,default-hash")
+    p.add_argument("--layouts", default="paper", help="comma-separated, of " + ",".join(LAYOUTS))
     a = p.parse_args()
     lo, hi = (int(v) for v in a.seeds.split(":"))
     seeds = range(lo, hi)
@@ -53,21 +70,26 @@ def main() -> None:
     unknown = [n for n in names if n not in table]
     if unknown:
         raise SystemExit(f"unknown configs {unknown}; choose from {', '.join(table)}")
-    problem = uvms.problem()
+    layouts = a.layouts.split(",")
+    bad = [n for n in layouts if n not in LAYOUTS]
+    if bad:
+        raise SystemExit(f"unknown layouts {bad}; choose from {', '.join(LAYOUTS)}")
     print(f"UVMS, fast budget {SAMPLES} samples x {STEPS} steps, seeds {lo}-{hi - 1}")
-    for name in names:
-        t0 = time.perf_counter()
-        r = ebmbd.solve_batch(problem, table[name], seeds=seeds)
-        success = np.asarray(r.success, bool)
-        collided = np.min(np.asarray(r.extras["clearance"]), axis=-1) < 0
-        ci = wilson_interval(int(success.sum()), len(seeds))
-        print(
-            f"{name:13s} success {100 * success.mean():3.0f} % [{100 * ci[0]:.0f}-{100 * ci[1]:.0f}]  "
-            f"collided {100 * collided.mean():3.0f} %  feasible {100 * np.mean(r.feasible):3.0f} %  "
-            f"cost {np.mean(r.cost):6.1f}  final distance {np.mean(r.extras['final_distance']):.3f} m  "
-            f"({time.perf_counter() - t0:.0f} s)",
-            flush=True,
-        )
+    for layout in layouts:
+        problem = uvms.problem(layout=LAYOUTS[layout])
+        for name in names:
+            t0 = time.perf_counter()
+            r = ebmbd.solve_batch(problem, table[name], seeds=seeds)
+            success = np.asarray(r.success, bool)
+            collided = np.min(np.asarray(r.extras["clearance"]), axis=-1) < 0
+            ci = wilson_interval(int(success.sum()), len(seeds))
+            print(
+                f"{layout:11s} {name:13s} success {100 * success.mean():3.0f} % [{100 * ci[0]:.0f}-"
+                f"{100 * ci[1]:.0f}]  collided {100 * collided.mean():3.0f} %  feasible "
+                f"{100 * np.mean(r.feasible):3.0f} %  cost {np.mean(r.cost):6.1f}  final distance "
+                f"{np.mean(r.extras['final_distance']):.3f} m  ({time.perf_counter() - t0:.0f} s)",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":
