@@ -177,3 +177,100 @@ def test_solve_mjx_short_horizon_matches_native():
     np.testing.assert_allclose(rj.cost, rn.cost, rtol=1e-4)
     np.testing.assert_allclose(rj.states, rn.states, atol=1e-4)
     assert bool(rj.success) == bool(rn.success)
+
+
+def test_segments_continue_one_rollout_bit_for_bit(native):
+    """Rollouts continued from the full physics state a segment returns equal one long rollout."""
+    be = native.backend
+    u = np.asarray(native.actions(_decisions(12, STEPS_1S, seed=3)), np.float64)
+    full, _ = be.rollout_numpy(u, with_qpos=False, dtype=np.float64)
+    ctrl = np.concatenate([u, np.zeros((12, 1, be.model.nu))], axis=1)  # x_0..x_H: H + 1 steps
+    states = np.repeat(be.initial_state, 12, axis=0)
+    active = np.ones(12, bool)
+    parts, start = [], 0
+    for length in (10, 10, STEPS_1S + 1 - 20):
+        sens, states = be.segment_numpy(ctrl[:, start : start + length], states, active, np.float64)
+        parts.append(sens)
+        start += length
+    np.testing.assert_array_equal(np.concatenate(parts, axis=1), full)
+    # inactive rows are not simulated: zeros out, state handed back unchanged
+    active[::2] = False
+    sens, after = be.segment_numpy(ctrl[:, :5], states, active, np.float64)
+    assert not sens[::2].any() and sens[1::2].any()
+    np.testing.assert_array_equal(after[::2], states[::2])
+    assert not np.array_equal(after[1::2], states[1::2])
+
+
+class _WithoutLive:
+    """The same problem without ``evaluate_live``: every sample is simulated in full."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.decision_shape = inner.decision_shape
+
+    def evaluate(self, decisions):
+        return self.inner.evaluate(decisions)
+
+    def outputs(self, decision):
+        return self.inner.outputs(decision)
+
+
+def test_skipping_the_dead_changes_no_result_and_simulates_less():
+    import dataclasses
+
+    problem = uvms.problem(horizon=40)
+    method = dataclasses.replace(uvms.methods()["eb-mbd"], num_samples=32, num_steps=10)
+    simulated = []
+    segment = problem.backend.segment_numpy
+
+    def counting(controls, states, active, dtype=np.float32, steps=None):
+        simulated.append(int(np.sum(active)) * steps)
+        return segment(controls, states, active, dtype, steps)
+
+    problem.backend.segment_numpy = counting
+    try:
+        live = ebmbd.solve_batch(problem, method, seeds=[1, 2])
+    finally:
+        problem.backend.segment_numpy = segment
+    full = ebmbd.solve_batch(_WithoutLive(problem), method, seeds=[1, 2])
+    # The same samples, weights and answers. The clearance is compiled for segment-shaped
+    # arrays, which XLA may round differently by an ulp, so values agree to float32 rounding.
+    for name in ("feasible", "status"):
+        np.testing.assert_array_equal(getattr(live, name), getattr(full, name), err_msg=name)
+    for name in ("decision", "cost", "margin", "states"):
+        np.testing.assert_allclose(
+            getattr(live, name), getattr(full, name), rtol=1e-5, atol=1e-5, err_msg=name
+        )
+    np.testing.assert_array_equal(live.history.alive_fraction, full.history.alive_fraction)
+    np.testing.assert_allclose(live.history.mean_cost, full.history.mean_cost, rtol=1e-5)
+    assert max(live.history.alive_fraction.min(axis=1)) < 1  # samples did die
+    assert sum(simulated) < 2 * method.num_steps * method.num_samples * 41  # and were not simulated
+
+
+def test_live_evaluation_of_alive_samples_equals_the_full_one(native):
+    y = _decisions(64, STEPS_1S, seed=5) * 1.5
+    full = jax.jit(native.evaluate)(y)
+    live = jax.jit(lambda v: native.evaluate_live(v, jnp.asarray(-0.02)))(y)
+    alive = np.asarray(jnp.min(full.constraints, -1) > -0.02)
+    assert 0 < alive.sum() < 64
+    np.testing.assert_allclose(np.asarray(live.cost)[alive], np.asarray(full.cost)[alive], rtol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(live.constraints)[alive], np.asarray(full.constraints)[alive], atol=1e-6
+    )
+    # a dead sample stays dead: some state at or below the level is still in its minimum
+    assert np.all(np.min(np.asarray(live.constraints)[~alive], -1) <= -0.02)
+
+
+def test_only_schedules_that_do_not_read_the_samples_skip_the_dead():
+    import jax.numpy as jnp
+
+    state = ebmbd.EBMBD(barrier=ebmbd.EmergingBarrier(c_max=0.2)).init((4, 2), jax.random.PRNGKey(0))
+    k = jnp.asarray(0)
+    fixed = ebmbd.EBMBD(barrier=ebmbd.EmergingBarrier(c_max=0.2))
+    assert float(fixed.dead_threshold(state, k)) == pytest.approx(-0.2)
+    assert (
+        ebmbd.EBMBD(barrier=ebmbd.EmergingBarrier(c_max=0.2), restore=True).dead_threshold(state, k) is None
+    )
+    adaptive = ebmbd.EBMBD()
+    assert adaptive.dead_threshold(adaptive.init((4, 2), jax.random.PRNGKey(0)), k) is None
+    assert ebmbd.MBD().dead_threshold(state, k) is None

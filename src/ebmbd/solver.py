@@ -107,14 +107,23 @@ def step_fn(problem, method: Method, window_start: int, diagnostics: bool = Fals
     random key, and the lowest cost and decision of the feasible samples seen
     from step ``window_start`` on. The body draws samples, evaluates them, marks
     NaN rows dead, updates the method state and returns one history record.
+
+    Where the problem has ``evaluate_live(decisions, dead_below)`` and the method a
+    ``dead_threshold`` for the step, the samples are evaluated with it: the problem may stop
+    simulating a sample once it is dead for good (weight exactly 0, nothing reads it), so
+    the step's result is the same as with ``evaluate`` (to the float rounding of a differently
+    compiled evaluation). Such a sample's cost is not that of its full trajectory, and a NaN
+    after its death is not seen (``nan_fraction``).
     """
     shape = tuple(problem.decision_shape)
+    live = getattr(problem, "evaluate_live", None)
 
     def body(carry, k):
         state, key, best_cost, best_x = carry
         key, sample_key = jax.random.split(key)
         samples = method.sample(state, k, sample_key, shape)
-        ev, nan = sanitize(problem.evaluate(samples))
+        dead_below = method.dead_threshold(state, k) if live is not None else None
+        ev, nan = sanitize(problem.evaluate(samples) if dead_below is None else live(samples, dead_below))
         offset, hardness = method.relaxation(state, k)
         feasible = feasible_mask(ev)
 

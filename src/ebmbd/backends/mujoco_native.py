@@ -119,6 +119,42 @@ class NativeBackend:
             qpos[:, 1:] = state[:, :h, 1 : 1 + m.nq]
             return sens_out, qpos
 
+    def segment_numpy(
+        self,
+        controls: np.ndarray,
+        states: np.ndarray,
+        active: np.ndarray,
+        dtype=np.float32,
+        steps: int | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Continue rollouts from full physics states, simulating only the ``active`` rows.
+
+        ``controls`` (B, L, nu), ``states`` (B, nstate) (``initial_state`` rows, or the last
+        state a previous segment returned), ``active`` (B,) bool. Returns the sensordata of the
+        L states the segment starts from, (B, L, ns), and the full physics state after its L
+        steps, (B, nstate). Inactive rows are not simulated: their outputs are zeros and their
+        state is returned unchanged. ``steps`` < L simulates only the first ``steps`` (the rest
+        of the outputs are zeros; the state is the one after ``steps``). Continuing a rollout
+        this way reproduces one long rollout bit for bit (``tests/test_uvms_backends.py``).
+        """
+        controls = np.asarray(controls, dtype=np.float64)
+        states = np.asarray(states, dtype=np.float64)
+        active = np.asarray(active, bool)
+        b, length, _ = controls.shape
+        steps = length if steps is None else int(steps)
+        sens = np.zeros((b, length, self.model.nsensordata), dtype)
+        out = states.copy()
+        rows = np.flatnonzero(active)
+        if rows.size and steps > 0:
+            with self._lock:
+                chunk = self.chunk_size or max(1, rows.size // (4 * self.nthread))
+                st, sd = self._pool.rollout(
+                    self.model, self._datas, states[rows], controls[rows, :steps], chunk_size=chunk
+                )
+            sens[rows, :steps] = sd
+            out[rows] = st[:, -1]
+        return sens, out
+
     # -- JAX side ----------------------------------------------------------
     def rollout(self, controls: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
         """JAX-traceable rollout: (..., H, nu) -> (sensordata (..., H+1, ns), qpos (..., H+1, nq))."""
@@ -127,6 +163,51 @@ class NativeBackend:
     def sensordata(self, controls: jnp.ndarray) -> jnp.ndarray:
         """Like :meth:`rollout` but only the sensordata (..., H+1, ns): no qpos is copied out."""
         return self._callback(controls, with_qpos=False)[0]
+
+    @property
+    def initial_state_bits(self) -> np.ndarray:
+        """x_0's full physics state as uint32 words, (2 nstate,): a float64 state JAX carries exactly."""
+        return np.ascontiguousarray(self.initial_state[0]).view(np.uint32)
+
+    def segment(
+        self, controls: jnp.ndarray, state_bits: jnp.ndarray, active: jnp.ndarray, steps: jnp.ndarray
+    ) -> tuple:
+        """JAX-traceable :meth:`segment_numpy` on states carried as bits.
+
+        ``controls`` (..., L, nu), ``state_bits`` (..., 2 nstate) uint32 (the float64 full
+        physics states viewed as 32-bit words, starting from :attr:`initial_state_bits`, so
+        that no rounding to JAX's float32 breaks the continuation), ``active`` (...,) bool,
+        ``steps`` a scalar int32: the steps of the segment to simulate (<= L).
+        Returns (sensordata (..., L, ns) in the controls' dtype, the states after the
+        segment as bits (..., 2 nstate)).
+        """
+        m = self.model
+        lead, length = controls.shape[:-2], controls.shape[-2]
+        words = self.initial_state_bits.shape[0]
+        shapes = (
+            jax.ShapeDtypeStruct((*lead, length, m.nsensordata), controls.dtype),
+            jax.ShapeDtypeStruct((*lead, words), jnp.uint32),
+        )
+
+        def host(u, bits, on, n):
+            u, on = np.asarray(u), np.asarray(on)
+            states = np.ascontiguousarray(np.asarray(bits, np.uint32)).reshape(-1, words).view(np.float64)
+            n = int(np.asarray(n).reshape(-1)[0])  # the same for every row (unbatched)
+            sens, out = self.segment_numpy(
+                u.reshape(-1, length, m.nu), states, on.reshape(-1), dtype=u.dtype, steps=n
+            )
+            out_bits = np.ascontiguousarray(out).view(np.uint32).reshape(*u.shape[:-2], words)
+            return sens.reshape(*u.shape[:-2], length, m.nsensordata), out_bits
+
+        return jax.pure_callback(
+            host,
+            shapes,
+            controls,
+            state_bits,
+            active,
+            jnp.asarray(steps, jnp.int32),
+            vmap_method="expand_dims",
+        )
 
     def _callback(self, controls: jnp.ndarray, with_qpos: bool) -> tuple:
         """``rollout_numpy`` behind ``jax.pure_callback``; leading axes flattened into one batch."""

@@ -228,6 +228,16 @@ class Method:
         """(offset c_s, hardness μ_s) in force at step ``k``; none by default."""
         return jnp.zeros((), jnp.float32), jnp.zeros((), jnp.float32)
 
+    def dead_threshold(self, state: Any, k: jax.Array) -> jax.Array | None:
+        """A level d such that a sample with g <= d at any state is dead for good at step ``k``.
+
+        Dead for good: whatever the rest of its evaluation, the sample has weight exactly 0
+        and no part of the method reads its cost or constraints. Problems with an
+        ``evaluate_live(decisions, dead_below)`` may then stop simulating it. None (the
+        default): no such level, every sample is evaluated in full.
+        """
+        return None
+
     def alive(self, state: Any, k: jax.Array, evaluation: Evaluation) -> jax.Array:
         """Samples with non-zero weight in the update, (N,) bool; feasible ones by default."""
         return feasible_mask(evaluation)

@@ -377,6 +377,16 @@ class EBMBD(MBD):
     def draw_noise(self, key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
         return correlated(super().draw_noise(key, shape), float(self.noise_correlation))
 
+    def dead_threshold(self, state: MBDState, k: jax.Array) -> jax.Array | None:
+        """-c_s when the barrier's schedule does not read the samples (``Barrier.update`` not
+        overridden, as for ``EmergingBarrier``) and ``restore`` is off: a sample with g <= -c_s
+        at some state has b = +inf, weight 0, and nothing else reads it. None otherwise (the
+        ``AdaptiveBarrier`` measures quantiles of every sample's margin)."""
+        if self.restore or type(self.barrier).update is not Barrier.update:
+            return None
+        offset, _ = self.relaxation(state, k)
+        return -offset
+
     def weights(self, state: MBDState, k: jax.Array, evaluation: Evaluation, j_hat: jax.Array) -> jax.Array:
         alive = jnp.isfinite(j_hat)
         if self.temperature == "auto":

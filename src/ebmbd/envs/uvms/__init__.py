@@ -47,6 +47,7 @@ if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
 from dataclasses import dataclass, field  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
@@ -151,7 +152,8 @@ class UVMSProblem:
 
     Implements the solver's problem protocol: ``decision_shape`` (H, 11),
     ``evaluate(decisions (N, H, 11)) -> Evaluation(cost (N,), constraints (N, 4))``
-    and ``outputs(decision (H, 11))``.
+    and ``outputs(decision (H, 11))``, and ``evaluate_live``, which stops simulating
+    samples that are dead for good (``segments``: the rollout's pieces).
     """
 
     backend: object
@@ -163,6 +165,7 @@ class UVMSProblem:
     ctrl_high: np.ndarray
     name: str = "uvms"
     info: dict = field(default_factory=dict)
+    segments: int = 10
 
     @property
     def decision_shape(self) -> tuple[int, int]:
@@ -185,6 +188,51 @@ class UVMSProblem:
         cost = task.trajectory_cost(sens, u, self.geometry, self.control_weights)
         cons = jnp.min(task.clearance(sens, self.geometry), axis=-2)
         return Evaluation(cost, cons)
+
+    def evaluate_live(self, decisions: jnp.ndarray, dead_below: jnp.ndarray) -> Evaluation:
+        """:meth:`evaluate`, but rows dead for good are no longer simulated (native backend).
+
+        The rollout runs in ``segments`` pieces of L = ⌈(H+1)/segments⌉ steps (the last one
+        shorter: only the H+1 steps are simulated), each continued from the last one's full
+        physics state. A row whose clearance is <= ``dead_below``
+        (the solver passes -c_s, where the barrier gives the sample weight exactly 0) at any
+        state of a segment is not simulated after that segment: its later states repeat the
+        last one simulated. Its constraint entries are still <= ``dead_below``; its cost is
+        that of the shortened rollout, which the solver never reads for a dead sample. Rows
+        that stay alive get the same J and g as :meth:`evaluate`: the same rollouts bit for
+        bit, and g to float32 rounding (XLA compiles the clearance for segment-shaped arrays).
+        """
+        segment = getattr(self.backend, "segment", None)
+        if segment is None:  # MJX: one batched rollout, nothing to skip
+            return self.evaluate(decisions)
+        u = self.actions(decisions)
+        lead, h = u.shape[:-2], u.shape[-2]
+        length = -(-(h + 1) // self.segments)
+        steps = length * self.segments
+        ctrl = jnp.concatenate([u, jnp.zeros((*lead, steps - h, u.shape[-1]), u.dtype)], axis=-2)
+        ctrl = jnp.moveaxis(ctrl.reshape(*lead, self.segments, length, u.shape[-1]), -3, 0)
+        x0 = jnp.asarray(self.backend.initial_state_bits)
+        bits = jnp.broadcast_to(x0, (*lead, x0.shape[0]))
+        ns = self.backend.model.nsensordata
+        threshold = jnp.asarray(dead_below, u.dtype)
+
+        def piece(carry, c_and_steps):
+            bits, last, alive = carry
+            c, n = c_and_steps
+            sens, new_bits = segment(c, bits, alive, n)
+            sens = jnp.where(alive[..., None, None], sens, last[..., None, :])
+            g = task.clearance(sens, self.geometry)  # (..., L, 4)
+            alive = alive & jnp.all(jnp.min(g, axis=-1) > threshold, axis=-1)
+            bits = jnp.where(alive[..., None], new_bits, bits)
+            return (bits, sens[..., -1, :], alive), (sens, g)
+
+        init = (bits, jnp.zeros((*lead, ns), u.dtype), jnp.ones(lead, bool))
+        valid = jnp.asarray([min(length, h + 1 - i * length) for i in range(self.segments)], jnp.int32)
+        _, (sens, g) = jax.lax.scan(piece, init, (ctrl, valid))
+        sens = jnp.moveaxis(sens, 0, -3).reshape(*lead, steps, ns)[..., : h + 1, :]
+        g = jnp.moveaxis(g, 0, -3).reshape(*lead, steps, g.shape[-1])[..., : h + 1, :]
+        cost = task.trajectory_cost(sens, u, self.geometry, self.control_weights)
+        return Evaluation(cost, jnp.min(g, axis=-2))
 
     def outputs(self, decision: jnp.ndarray) -> dict[str, jnp.ndarray]:
         """``actions`` (H, 11), ``states`` qpos (H+1, 10), ``wrist`` (H+1, 3), ``clearance`` (H+1,),

@@ -206,7 +206,7 @@ def capsule_boxes_distance(
 
 
 def _columns(points: np.ndarray, like: jnp.ndarray) -> list:
-    """(K, 3) constants -> 3 arrays of shape (K, 1, ..., 1), dtype of ``like``, broadcasting as (K, *like.shape).
+    """(K, 3) constants -> 3 arrays (K, 1, ..., 1) of ``like``'s dtype, broadcasting as (K, *like.shape).
 
     The K boxes (or corners, or edges) go on a new leading axis: every operation is then
     one elementwise pass over (K, *like.shape), vectorised along the long last axis.
