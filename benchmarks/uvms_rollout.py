@@ -4,7 +4,8 @@ Prints, for the native backend:
 * raw ``mujoco.rollout`` steps/s (bare calls on the backend's persistent thread pool,
   ``num_samples`` rollouts of ``horizon + 1`` steps, sensors only, repeated ``num_steps`` times);
 * the solver's steps/s for one EB-MBD solve at the same budget (same number of
-  simulated steps: ``num_samples x num_steps x (horizon + 1)``);
+  simulated steps: ``num_samples x num_steps x (horizon + 1)``), with the dead skipped
+  (``UVMSProblem.evaluate_live``, the default) and with every sample simulated in full;
 * their ratio, solver time / raw rollout time (1.0 means no overhead), each the best of
   ``--repeats`` alternating runs (solves with seeds 1, 2, ...);
 * one batch evaluation split into raw rollout, the rollout through
@@ -61,6 +62,20 @@ def raw_rollouts(problem, num_samples: int, repeats: int, seed: int = 0) -> floa
     for _ in range(repeats):
         once()
     return time.perf_counter() - t0
+
+
+class FullRollouts:
+    """The UVMS problem without ``evaluate_live``: every sample simulated to the horizon."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.decision_shape = inner.decision_shape
+
+    def evaluate(self, decisions):
+        return self.inner.evaluate(decisions)
+
+    def outputs(self, decision):
+        return self.inner.outputs(decision)
 
 
 def _best_ms(fn, *args) -> float:
@@ -122,11 +137,16 @@ def main() -> None:
     # Raw rollouts and solves alternate, and each figure is the best of --repeats runs, so a
     # busy moment of the machine inflates neither side of the ratio alone.
     first = ebmbd.solve(problem, method, seed=0)  # compiles once, then runs
-    raw_runs, solve_runs = [], []
+    full = FullRollouts(problem)
+    ebmbd.solve(full, method, seed=0)
+    raw_runs, solve_runs, full_runs, success = [], [], [], []
     for r in range(a.repeats):
         raw_runs.append(raw_rollouts(problem, a.samples, a.steps))
-        solve_runs.append(float(ebmbd.solve(problem, method, seed=1 + r).runtime_s))
-    raw_s, solve_s = min(raw_runs), min(solve_runs)
+        res = ebmbd.solve(problem, method, seed=1 + r)
+        solve_runs.append(float(res.runtime_s))
+        full_runs.append(float(ebmbd.solve(full, method, seed=1 + r).runtime_s))
+        success.append(bool(res.success))
+    raw_s, solve_s, full_s = min(raw_runs), min(solve_runs), min(full_runs)
     samples = a.samples * a.steps  # rollouts of horizon + 1 steps
     print(
         f"raw mujoco.rollout : {raw_s:7.2f} s  {steps / raw_s / 1e6:.3f} M steps/s, "
@@ -137,7 +157,11 @@ def main() -> None:
         f"{samples / solve_s:.0f} samples/s"
         f" (best of {a.repeats}; compile {first.compile_s:.1f} s, once)"
     )
-    print(f"ratio solve / raw  : {solve_s / raw_s:.2f}")
+    print(
+        f"solve, no skipping : {full_s:7.2f} s  (every sample simulated to the horizon, best of {a.repeats})"
+    )
+    print(f"ratio solve / raw  : {solve_s / raw_s:.2f}   (no skipping: {full_s / raw_s:.2f})")
+    print(f"successes of the timed solves: {sum(success)} of {len(success)}")
     breakdown(problem, a.samples)
 
     if a.mjx:
