@@ -78,6 +78,19 @@ class FullRollouts:
         return self.inner.outputs(decision)
 
 
+def count_simulated_steps(problem) -> list:
+    """Count the steps the backend simulates in segments (a list the solves append to)."""
+    counts = []
+    segment = problem.backend.segment_numpy
+
+    def counting(controls, states, active, dtype=np.float32, steps=None):
+        counts.append(int(np.sum(active)) * (controls.shape[1] if steps is None else steps))
+        return segment(controls, states, active, dtype, steps)
+
+    problem.backend.segment_numpy = counting
+    return counts
+
+
 def _best_ms(fn, *args) -> float:
     return 1e3 * best_time(fn, *args, repeats=15)
 
@@ -140,6 +153,7 @@ def main() -> None:
     full = FullRollouts(problem)
     ebmbd.solve(full, method, seed=0)
     raw_runs, solve_runs, full_runs, success = [], [], [], []
+    simulated = count_simulated_steps(problem)
     for r in range(a.repeats):
         raw_runs.append(raw_rollouts(problem, a.samples, a.steps))
         res = ebmbd.solve(problem, method, seed=1 + r)
@@ -162,6 +176,8 @@ def main() -> None:
     )
     print(f"ratio solve / raw  : {solve_s / raw_s:.2f}   (no skipping: {full_s / raw_s:.2f})")
     print(f"successes of the timed solves: {sum(success)} of {len(success)}")
+    share = sum(simulated) / (a.repeats * steps)
+    print(f"steps simulated with skipping: {100 * share:.1f} % of every sample's full rollout")
     breakdown(problem, a.samples)
 
     if a.mjx:
