@@ -64,20 +64,6 @@ def raw_rollouts(problem, num_samples: int, repeats: int, seed: int = 0) -> floa
     return time.perf_counter() - t0
 
 
-class FullRollouts:
-    """The UVMS problem without ``evaluate_live``: every sample simulated to the horizon."""
-
-    def __init__(self, inner):
-        self.inner = inner
-        self.decision_shape = inner.decision_shape
-
-    def evaluate(self, decisions):
-        return self.inner.evaluate(decisions)
-
-    def outputs(self, decision):
-        return self.inner.outputs(decision)
-
-
 def count_simulated_steps(problem) -> list:
     """Count the steps the backend simulates in segments (a list the solves append to)."""
     counts = []
@@ -150,7 +136,7 @@ def main() -> None:
     # Raw rollouts and solves alternate, and each figure is the best of --repeats runs, so a
     # busy moment of the machine inflates neither side of the ratio alone.
     first = ebmbd.solve(problem, method, seed=0)  # compiles once, then runs
-    full = FullRollouts(problem)
+    full = dataclasses.replace(problem, skip_dead=False)  # every sample to the horizon
     ebmbd.solve(full, method, seed=0)
     raw_runs, solve_runs, full_runs, success = [], [], [], []
     simulated = count_simulated_steps(problem)

@@ -201,20 +201,6 @@ def test_segments_continue_one_rollout_bit_for_bit(native):
     assert not np.array_equal(after[1::2], states[1::2])
 
 
-class _WithoutLive:
-    """The same problem without ``evaluate_live``: every sample is simulated in full."""
-
-    def __init__(self, inner):
-        self.inner = inner
-        self.decision_shape = inner.decision_shape
-
-    def evaluate(self, decisions):
-        return self.inner.evaluate(decisions)
-
-    def outputs(self, decision):
-        return self.inner.outputs(decision)
-
-
 def test_skipping_the_dead_changes_no_result_and_simulates_less():
     import dataclasses
 
@@ -232,7 +218,7 @@ def test_skipping_the_dead_changes_no_result_and_simulates_less():
         live = ebmbd.solve_batch(problem, method, seeds=[1, 2])
     finally:
         problem.backend.segment_numpy = segment
-    full = ebmbd.solve_batch(_WithoutLive(problem), method, seeds=[1, 2])
+    full = ebmbd.solve_batch(dataclasses.replace(problem, skip_dead=False), method, seeds=[1, 2])
     # The same samples, weights and answers. The clearance is compiled for segment-shaped
     # arrays, which XLA may round differently by an ulp, so values agree to float32 rounding.
     for name in ("feasible", "status"):

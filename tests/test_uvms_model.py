@@ -146,11 +146,17 @@ def _random_configurations(model, geo, rng, n):
 def test_clearance_matches_mj_geom_distance(model):
     """g's parts against mujoco.mj_geomDistance: hull to the box's outer shell, capsules to each wall."""
     geo = task.task_geometry(model)
-    d = mujoco.MjData(model)
     rng = np.random.default_rng(1)
+    compared, penetrating = _compare_with_mujoco(model, geo, _random_configurations(model, geo, rng, 150))
+    assert compared > 200 and penetrating > 20
+
+
+def _compare_with_mujoco(model, geo, configurations) -> tuple[int, int]:
+    """Assert each clear part's g equals mj_geomDistance; return (clear, penetrating) counts."""
+    d = mujoco.MjData(model)
     clearance = jax.jit(lambda s: task.clearance(s, geo))
     compared = penetrating = 0
-    for q in _random_configurations(model, geo, rng, 150):
+    for q in configurations:
         d.qpos[:] = q
         mujoco.mj_forward(model, d)
         got = np.asarray(clearance(jnp.asarray(d.sensordata[None], jnp.float32)))[0]
@@ -165,7 +171,7 @@ def test_clearance_matches_mj_geom_distance(model):
                 compared += 1
             else:
                 penetrating += 1
-    assert compared > 200 and penetrating > 20
+    return compared, penetrating
 
 
 def test_box_box_distance_matches_mujoco(model):
@@ -295,21 +301,7 @@ def test_box_layouts_keep_the_clearance_exact_and_the_window_open(layout):
     geo = task.task_geometry(m)
     np.testing.assert_allclose(geo.box_inner_half, [0.2, 0.2, 0.15], atol=1e-9)
     assert np.linalg.norm(geo.target - geo.box_centre) == pytest.approx(0.14, abs=1e-9)
-    d = mujoco.MjData(m)
-    clearance = jax.jit(lambda s: task.clearance(s, geo))
-    compared = 0
-    for q in _random_configurations(m, geo, np.random.default_rng(2), 40):
-        d.qpos[:] = q
-        mujoco.mj_forward(m, d)
-        got = np.asarray(clearance(jnp.asarray(d.sensordata[None], jnp.float32)))[0]
-        for i, part in enumerate(task.CONSTRAINT_NAMES):
-            obstacles = ["shell"] if part == "hull" else list(task.WALLS)
-            ref = min(
-                mujoco.mj_geomDistance(m, d, m.geom(part).id, m.geom(o).id, 10.0, None) for o in obstacles
-            )
-            if got[i] > 1e-4:
-                assert got[i] == pytest.approx(ref, abs=1e-5), part
-                compared += 1
+    compared, _ = _compare_with_mujoco(m, geo, _random_configurations(m, geo, np.random.default_rng(2), 40))
     assert compared > 50
     # A point moving from the target straight out through the window's centre touches no wall.
     out = (geo.target - geo.box_centre) / np.linalg.norm(geo.target - geo.box_centre)

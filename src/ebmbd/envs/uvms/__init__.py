@@ -153,7 +153,8 @@ class UVMSProblem:
     Implements the solver's problem protocol: ``decision_shape`` (H, 11),
     ``evaluate(decisions (N, H, 11)) -> Evaluation(cost (N,), constraints (N, 4))``
     and ``outputs(decision (H, 11))``, and ``evaluate_live``, which stops simulating
-    samples that are dead for good (``segments``: the rollout's pieces).
+    samples that are dead for good (``segments``: the rollout's pieces; ``skip_dead=False``
+    simulates every sample in full).
     """
 
     backend: object
@@ -166,6 +167,7 @@ class UVMSProblem:
     name: str = "uvms"
     info: dict = field(default_factory=dict)
     segments: int = 10
+    skip_dead: bool = True
 
     @property
     def decision_shape(self) -> tuple[int, int]:
@@ -203,7 +205,7 @@ class UVMSProblem:
         bit, and g to float32 rounding (XLA compiles the clearance for segment-shaped arrays).
         """
         segment = getattr(self.backend, "segment", None)
-        if segment is None:  # MJX: one batched rollout, nothing to skip
+        if segment is None or not self.skip_dead:  # MJX: one batched rollout, nothing to skip
             return self.evaluate(decisions)
         u = self.actions(decisions)
         lead, h = u.shape[:-2], u.shape[-2]
