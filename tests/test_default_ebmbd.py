@@ -74,3 +74,54 @@ def test_spread_temperature_weights_are_scale_free():
     np.testing.assert_allclose(w(10.0 * cost), w0, atol=1e-5)
     np.testing.assert_allclose(w(0.1 * cost), w0, atol=1e-5)
     np.testing.assert_allclose(w(cost, shift=4.6), w0, atol=1e-5)  # constraint x100: b shifts by μ log 100
+
+
+def test_chains_option_is_validated():
+    assert ebmbd.EBMBD().chains == 1
+    with pytest.raises(ValueError, match="chains"):
+        ebmbd.EBMBD(num_samples=8, chains=0)
+    with pytest.raises(ValueError, match="multiple of chains"):
+        ebmbd.EBMBD(num_samples=10, chains=3)
+
+
+def test_chains_step_is_each_chain_on_its_own_samples():
+    """chains=C on N samples: chain c's update is the one-chain update on its N / C samples alone."""
+    from ebmbd.methods.mbd import MBDState
+    from ebmbd.problems import Evaluation
+
+    shape, n, c = (3, 2), 6, 2
+    multi = ebmbd.EBMBD(num_samples=n * c, num_steps=5, chains=c)
+    single = ebmbd.EBMBD(num_samples=n, num_steps=5)
+    rng = np.random.default_rng(2)
+    state = multi.init(shape, jnp.asarray(np.array([0, 1], np.uint32)))
+    assert state.x.shape == (c, *shape)
+    for k in range(3):  # k = 0 calibrates each chain's barrier, then the offsets differ per chain
+        samples = jnp.asarray(rng.normal(size=(n * c, *shape)), jnp.float32)
+        ev = Evaluation(
+            jnp.asarray(rng.gamma(2.0, 5.0, n * c), jnp.float32),
+            jnp.asarray(rng.normal(0.0, 1.0, (n * c, 2)) - [0.0, 2.0 * k], jnp.float32),
+        )
+        new, alive = multi.step(state, k, samples, ev, None)
+        for i in range(c):
+            part = slice(i * n, (i + 1) * n)
+            own = MBDState(state.x[i], type(state.barrier)(*(v[i] for v in state.barrier)))
+            expect, expect_alive = single.step(
+                own, k, samples[part], Evaluation(ev.cost[part], ev.constraints[part]), None
+            )
+            np.testing.assert_allclose(np.asarray(new.x[i]), np.asarray(expect.x), rtol=1e-5, atol=1e-6)
+            np.testing.assert_array_equal(np.asarray(alive[part]), np.asarray(expect_alive))
+            np.testing.assert_allclose(
+                [float(v[i]) for v in new.barrier], [float(v) for v in expect.barrier], rtol=1e-6
+            )
+        np.testing.assert_array_equal(np.asarray(multi.iterate(new)), np.asarray(new.x[int(new.chain)]))
+        state = new
+
+
+def test_chains_solve_returns_one_plan_of_the_right_shape():
+    from problems import point_problem
+
+    problem = point_problem(constraint=lambda x: jnp.linalg.norm(x - 1.5) - 0.5)
+    r = ebmbd.solve(problem, ebmbd.EBMBD(num_samples=32, num_steps=10, chains=4), 0)
+    assert np.asarray(r.decision).shape == tuple(problem.decision_shape)
+    assert r.history.offset.shape == (10,)
+    assert bool(r.feasible) == (float(r.margin) >= 0)

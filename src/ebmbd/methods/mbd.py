@@ -39,7 +39,7 @@ import jax.numpy as jnp
 
 from ebmbd.barriers import AdaptiveBarrier, Barrier, aggregate_margin, barrier_cost
 from ebmbd.diffusion import noise_schedule, step_alpha_bar
-from ebmbd.methods.base import Method, feasible_mask, masked_softmax, positive_float
+from ebmbd.methods.base import Method, feasible_mask, masked_softmax, positive_float, positive_int
 from ebmbd.noise import standard_normal
 from ebmbd.problems import Evaluation
 
@@ -48,8 +48,12 @@ TEMPERATURE_RULES = ("spread", "auto", "cost-spread", "ess")
 
 
 class MBDState(NamedTuple):
+    """``x`` the iterate (*shape), or (C, *shape) with C > 1 chains; ``barrier`` the barrier's
+    state (one per chain); ``chain`` the index of the chain returned (``()`` with one chain)."""
+
     x: jnp.ndarray
     barrier: Any = ()
+    chain: Any = ()
 
 
 def boltzmann_weights(j_hat: jnp.ndarray, temperature) -> jnp.ndarray:
@@ -342,6 +346,7 @@ class EBMBD(MBD):
     restore: bool = False
     safeguard: bool = False
     noise_correlation: float = 0.0
+    chains: int = 1
 
     name: ClassVar[str] = "eb-mbd"
     auto_temperature: ClassVar[bool] = True
@@ -369,6 +374,94 @@ class EBMBD(MBD):
                 f"barrier must be an ebmbd Barrier such as ebmbd.EmergingBarrier(...), "
                 f"got {type(self.barrier).__name__}"
             )
+        positive_int("chains", self.chains)
+        if self.num_samples % self.chains:
+            fit = self.chains * max(1, self.num_samples // self.chains)
+            raise ValueError(
+                f"num_samples ({self.num_samples}) must be a multiple of chains ({self.chains}): each chain "
+                f"gets num_samples / chains samples; e.g. num_samples={fit}"
+            )
+
+    # -- independent chains: C reverse processes on N / C samples each -------------
+    def _per_chain(self) -> int:
+        return self.num_samples // self.chains
+
+    def _chain_params(self, state: MBDState, k: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """(offset, hardness) of every chain, (C,) each."""
+        params = jax.vmap(lambda b: self.barrier.params(b, k, self.num_steps))(state.barrier)
+        return tuple(jnp.asarray(v, jnp.float32) for v in params)
+
+    def init(self, shape: tuple[int, ...], key: jax.Array) -> MBDState:
+        if self.chains == 1:
+            return super().init(shape, key)
+        c = self.chains
+        bstate = jax.tree.map(
+            lambda v: jnp.broadcast_to(v, (c, *jnp.shape(v))), self.barrier.init_state(self.num_steps)
+        )
+        x = standard_normal(key, (c, *shape), self.noise)
+        return MBDState(x, bstate, jnp.int32(0))
+
+    def sample(self, state: MBDState, k: jax.Array, key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
+        if self.chains == 1:
+            return super().sample(state, k, key, shape)
+        ab = step_alpha_bar(self.schedule, k)
+        noise = self.draw_noise(key, (self.num_samples, *shape))
+        x = jnp.broadcast_to(state.x, (self.chains, *shape))  # a warm start sets one plan for all chains
+        return jnp.repeat(x, self._per_chain(), axis=0) / jnp.sqrt(ab) + self.sampling_std(k) * noise
+
+    def relaxation(self, state: MBDState, k: jax.Array) -> tuple[jax.Array, jax.Array]:
+        if self.chains == 1:
+            return super().relaxation(state, k)
+        offset, hardness = self._chain_params(state, k)
+        return offset[state.chain], hardness[state.chain]
+
+    def augmented_cost(self, state: MBDState, k: jax.Array, evaluation: Evaluation) -> jax.Array:
+        if self.chains == 1:
+            return super().augmented_cost(state, k, evaluation)
+        offset, hardness = (jnp.repeat(v, self._per_chain()) for v in self._chain_params(state, k))
+        if self.barrier.aggregation == "sum":
+            offset = offset[:, None]
+        b = barrier_cost(evaluation.constraints, offset, hardness, self.barrier.aggregation)
+        return evaluation.cost + b
+
+    def step(
+        self, state: MBDState, k: jax.Array, samples: jax.Array, evaluation: Evaluation, problem: Any
+    ) -> tuple[MBDState, jax.Array]:
+        """With C > 1 chains: each chain's N / C samples update that chain alone (its own
+        weights, temperature and barrier schedule); the chain returned is the one whose
+        feasible samples reach the lowest cost (or, if none is feasible, the largest margin)."""
+        if self.chains == 1:
+            return super().step(state, k, samples, evaluation, problem)
+        c, m = self.chains, self._per_chain()
+        j_hat = self.augmented_cost(state, k, evaluation)
+        alive = jnp.isfinite(j_hat)
+
+        def split(a):
+            return a.reshape(c, m, *a.shape[1:])
+
+        xs, costs, cons, jh, al = (
+            split(a) for a in (samples, evaluation.cost, evaluation.constraints, j_hat, alive)
+        )
+        weights = jax.vmap(lambda co, g, j: self.weights(state, k, Evaluation(co, g), j))(costs, cons, jh)
+        mean = jnp.einsum("cm,cm...->c...", weights, xs)
+        if self.safeguard:
+            mean = jax.vmap(lambda mu, x, w, a: self.safeguard_mean(state, k, mu, x, w, a, problem))(
+                mean, xs, weights, al
+            )
+        bstate = jax.vmap(lambda b, g, a: self.barrier.update(b, k, self.num_steps, g, jnp.mean(a)))(
+            state.barrier, cons, al
+        )
+        feasible = split(feasible_mask(evaluation))
+        best = jnp.min(jnp.where(feasible, costs, jnp.inf), axis=1)
+        margin = jnp.max(
+            jnp.where(jnp.isnan(aggregate_margin(cons)), -jnp.inf, aggregate_margin(cons)), axis=1
+        )
+        chain = jnp.where(jnp.any(jnp.isfinite(best)), jnp.argmin(best), jnp.argmax(margin)).astype(jnp.int32)
+        ab = step_alpha_bar(self.schedule, k)
+        return MBDState(jnp.sqrt(ab) * mean, bstate, chain), alive
+
+    def iterate(self, state: MBDState) -> jax.Array:
+        return state.x if self.chains == 1 else state.x[state.chain]
 
     @property
     def barrier_schedule(self) -> Barrier:
