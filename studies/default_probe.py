@@ -28,21 +28,35 @@ def configs(n: int, s: int) -> dict:
     rel = dict(temperature="auto", barrier=A())
     fwi = dict(fallback_window=1.0, output_rule="iterate")
     rules = {"fw": fw, "fwi": fwi}
+
+    def W(**kw):  # the spread default with white noise (how the earlier candidates were measured)
+        return ebmbd.EBMBD(**size, noise_correlation=0.0, **kw)
+
     return {
         "default": ebmbd.EBMBD(**size),
-        **{f"default-mu{mu}": ebmbd.EBMBD(**size, barrier=A(mu=mu)) for mu in (0.1, 0.3, 3.0, 10.0)},
-        **{f"default-mugain{g}": ebmbd.EBMBD(**size, barrier=A(mu_gain=g)) for g in (0.1, 0.2)},
-        **{f"default-alive{r}": ebmbd.EBMBD(**size, barrier=A(target_alive=r)) for r in (0.3, 0.7)},
-        **{f"default-init{r}": ebmbd.EBMBD(**size, barrier=A(initial_alive=r)) for r in (0.1, 0.25, 0.5)},
+        "default-white": W(),  # the previous default: white noise for every sample
+        **{f"default-mu{mu}": W(barrier=A(mu=mu)) for mu in (0.1, 0.3, 3.0, 10.0)},
+        **{f"default-mugain{g}": W(barrier=A(mu_gain=g)) for g in (0.1, 0.2)},
+        **{f"default-alive{r}": W(barrier=A(target_alive=r)) for r in (0.3, 0.7)},
+        **{f"default-init{r}": W(barrier=A(initial_alive=r)) for r in (0.1, 0.25, 0.5)},
         # independent chains splitting the N samples (the same evaluations per step)
-        **{f"default-chains{c}": ebmbd.EBMBD(**size, chains=c) for c in (2, 5, 7, 10)},
-        **{f"default-beta{b}": ebmbd.EBMBD(**size, beta_end=b) for b in (0.02, 0.04, 0.08)},
-        **{f"default-smooth{ell}": ebmbd.EBMBD(**size, noise_correlation=ell) for ell in (2.0, 5.0, 10.0)},
-        "default-restore": ebmbd.EBMBD(**size, restore=True),
-        "default-safe": ebmbd.EBMBD(**size, safeguard=True),
-        "default-4x": ebmbd.EBMBD(num_samples=4 * n, num_steps=s),  # a reference at 4x the budget
-        **{f"default-floor{b}": ebmbd.EBMBD(**size, barrier=A(spread_floor=b)) for b in (0.5, 1.0, 2.0)},
-        **{f"default-close{p}": ebmbd.EBMBD(**size, barrier=A(close_at=p)) for p in (0.7, 0.95)},
+        **{f"default-chains{c}": W(chains=c) for c in (2, 5, 7, 10)},
+        **{f"default-beta{b}": W(beta_end=b) for b in (0.02, 0.04, 0.08)},
+        **{
+            f"default-smooth{ell}": ebmbd.EBMBD(**size, noise_correlation=ell)
+            for ell in (2.0, 5.0, 10.0, 20.0)
+        },
+        "default-restore": W(restore=True),
+        "default-safe": W(safeguard=True),
+        "default-4x": ebmbd.EBMBD(
+            num_samples=4 * n, num_steps=s, noise_correlation=0.0
+        ),  # a reference at 4x the budget
+        **{f"default-floor{b}": W(barrier=A(spread_floor=b)) for b in (0.5, 1.0, 2.0)},
+        **{f"default-close{p}": W(barrier=A(close_at=p)) for p in (0.7, 0.95)},
+        **{
+            f"default-smooth{ell}-half": ebmbd.EBMBD(**size, noise_correlation=ell, correlated_fraction=0.5)
+            for ell in (5.0, 10.0, 20.0)
+        },
         "mbd": ebmbd.MBD(**size),
         "paper": ebmbd.EBMBD(**size, **paper),
         "adaptive": ebmbd.EBMBD(**size, temperature=0.01, barrier=A()),
@@ -71,6 +85,7 @@ def configs(n: int, s: int) -> dict:
                 spread_quantile=q,
                 spread_lambda=lam,
                 barrier=A(),
+                noise_correlation=0.0,
                 **rules[rule],
             )
             for prefix, temperature, lams in (

@@ -274,6 +274,12 @@ def spread_weights(cost: jnp.ndarray, extra: jnp.ndarray, valid: jnp.ndarray, qu
     return masked_softmax(logits, valid & jnp.isfinite(logits))
 
 
+#: The default's sampling noise: a fraction ``DEFAULT_CORRELATED_FRACTION`` of the samples is
+#: smoothed along the horizon over ``DEFAULT_CORRELATION`` steps, the others are white.
+DEFAULT_CORRELATION = 10.0
+DEFAULT_CORRELATED_FRACTION = 0.5
+
+
 def correlated(z: jnp.ndarray, length: float) -> jnp.ndarray:
     """Smooth standard-normal draws z (N, H, ...) along axis 1 with a Gaussian kernel.
 
@@ -301,7 +307,9 @@ class EBMBD(MBD):
     λ set by the spread of the samples' costs), the :class:`~ebmbd.barriers.AdaptiveBarrier`
     (offsets measured in the constraint's own units), ``fallback_window=1.0`` (an infeasible
     final iterate is replaced by the cheapest feasible sample of the whole run) and
-    ``output_rule="iterate"`` (a feasible final iterate is returned as it is). With
+    ``output_rule="iterate"`` (a feasible final iterate is returned as it is), and half
+    the samples drawn with noise smoothed over 10 steps of the horizon (the others white,
+    ``noise_correlation``, ``correlated_fraction``). With
     ``"auto"``, ``"ess"`` or ``"cost-spread"`` the output rule defaults to
     ``"lowest-cost"`` and the window to 1.0. With a numeric temperature
     ``fallback_window`` and ``output_rule`` default to the base method's 0.1 and
@@ -334,6 +342,18 @@ class EBMBD(MBD):
             it by the alive sample of largest weight (one extra evaluation per step).
         noise_correlation: ℓ > 0 smooths the sampling noise of trajectory decisions
             along the horizon with a Gaussian kernel of ℓ steps (unit variance per entry).
+            Default: ℓ = 10 with ``temperature="spread"`` (the default), else 0 (white noise).
+        correlated_fraction: the fraction f of the samples whose noise is smoothed (every
+            1/f-th sample; the others white). Default: 0.5 with ``temperature="spread"`` and
+            ``noise_correlation`` not given, else 1. White and smooth noise explore
+            differently (smooth noise bends a whole stretch of the trajectory, so it finds
+            gaps to the side of the path; white noise perturbs single steps); the weights
+            choose between the two kinds each step. ``noise_correlation=0`` is white
+            noise for every sample.
+        chains: C > 1 runs C independent reverse processes on N / C samples each (restarts
+            within the budget: each chain its own weights and barrier schedule); the plan
+            returned is the chain whose feasible samples of the last step reach the lowest
+            cost (the largest margin if none is feasible). N must be a multiple of C.
     """
 
     temperature: float | str = "spread"
@@ -345,7 +365,8 @@ class EBMBD(MBD):
     spread_lambda: float = 0.1
     restore: bool = False
     safeguard: bool = False
-    noise_correlation: float = 0.0
+    noise_correlation: float | None = None
+    correlated_fraction: float | None = None
     chains: int = 1
 
     name: ClassVar[str] = "eb-mbd"
@@ -358,6 +379,11 @@ class EBMBD(MBD):
         if self.output_rule is None:
             rule = "lowest-cost" if auto and self.temperature != "spread" else "iterate"
             object.__setattr__(self, "output_rule", rule)
+        mixture = self.temperature == "spread" and self.noise_correlation is None
+        if self.noise_correlation is None:
+            object.__setattr__(self, "noise_correlation", DEFAULT_CORRELATION if mixture else 0.0)
+        if self.correlated_fraction is None:
+            object.__setattr__(self, "correlated_fraction", DEFAULT_CORRELATED_FRACTION if mixture else 1.0)
         super().__post_init__()
         if not 0 < self.spread_quantile <= 1:
             raise ValueError(f"spread_quantile must be in (0, 1], got {self.spread_quantile}; a quantile")
@@ -367,6 +393,10 @@ class EBMBD(MBD):
         for nm in ("restore", "safeguard"):
             if not isinstance(getattr(self, nm), bool):
                 raise TypeError(f"{nm} must be True or False, got {getattr(self, nm)!r}")
+        if not 0 <= self.correlated_fraction <= 1:
+            raise ValueError(
+                f"correlated_fraction must be in [0, 1], got {self.correlated_fraction}; a fraction"
+            )
         if not (isinstance(self.noise_correlation, int | float) and self.noise_correlation >= 0):
             raise ValueError(f"noise_correlation must be a number >= 0, got {self.noise_correlation!r}")
         if not isinstance(self.barrier, Barrier):
@@ -468,7 +498,14 @@ class EBMBD(MBD):
         return self.barrier
 
     def draw_noise(self, key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
-        return correlated(super().draw_noise(key, shape), float(self.noise_correlation))
+        z = super().draw_noise(key, shape)
+        smooth = correlated(z, float(self.noise_correlation))
+        if self.correlated_fraction >= 1.0 or smooth is z:
+            return smooth
+        # every 1/f-th sample smoothed, the others white (spread evenly, so each chain gets its share)
+        i = jnp.arange(shape[0])
+        pick = jnp.floor((i + 1) * self.correlated_fraction) > jnp.floor(i * self.correlated_fraction)
+        return jnp.where(pick.reshape(-1, *([1] * (z.ndim - 1))), smooth, z)
 
     def weights(self, state: MBDState, k: jax.Array, evaluation: Evaluation, j_hat: jax.Array) -> jax.Array:
         alive = jnp.isfinite(j_hat)
