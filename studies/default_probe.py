@@ -29,12 +29,11 @@ def configs(n: int, s: int) -> dict:
     fwi = dict(fallback_window=1.0, output_rule="iterate")
     rules = {"fw": fw, "fwi": fwi}
 
-    def W(**kw):  # the spread default with white noise (how the earlier candidates were measured)
+    def W(**kw):  # the default with one change (white noise named, as every such row was measured)
         return ebmbd.EBMBD(**size, noise_correlation=0.0, **kw)
 
     return {
         "default": ebmbd.EBMBD(**size),
-        "default-white": W(),  # the previous default: white noise for every sample
         **{f"default-mu{mu}": W(barrier=A(mu=mu)) for mu in (0.1, 0.3, 3.0, 10.0)},
         **{f"default-mugain{g}": W(barrier=A(mu_gain=g)) for g in (0.1, 0.2)},
         **{f"default-alive{r}": W(barrier=A(target_alive=r)) for r in (0.3, 0.7)},

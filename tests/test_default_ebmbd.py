@@ -56,26 +56,20 @@ def test_default_is_spread_temperature_with_iterate_output():
         ebmbd.EBMBD(temperature="spred")
 
 
-def test_default_noise_is_half_smooth_and_named_configurations_stay_white():
+def test_noise_mixture_options():
     m = ebmbd.EBMBD(num_samples=8, num_steps=4)
-    assert (m.noise_correlation, m.correlated_fraction) == (10.0, 0.5)
-    paper = ebmbd.EBMBD(temperature=0.01, barrier=ebmbd.EmergingBarrier(c_max=0.8, kappa=0.31, mu=1.0))
-    assert (paper.noise_correlation, paper.correlated_fraction) == (0.0, 1.0)
-    assert ebmbd.EBMBD(temperature="auto").noise_correlation == 0.0
-    assert ebmbd.EBMBD(noise_correlation=3.0).correlated_fraction == 1.0  # a named ℓ smooths every sample
-    white = ebmbd.EBMBD(num_samples=8, num_steps=4, noise_correlation=0.0)  # the white-noise default
-    assert (white.noise_correlation, white.correlated_fraction) == (0.0, 1.0)
+    assert (m.noise_correlation, m.correlated_fraction) == (0.0, 1.0)  # the default: white noise
     with pytest.raises(ValueError, match="correlated_fraction"):
         ebmbd.EBMBD(correlated_fraction=1.5)
 
 
-def test_default_noise_smooths_every_other_sample():
+def test_half_smooth_noise_smooths_every_other_sample():
     """Samples 1, 3, 5, ... get the white draws smoothed by the unit-norm Gaussian kernel; 0, 2, ... white."""
     import jax
 
     from ebmbd.methods.mbd import correlated
 
-    m = ebmbd.EBMBD(num_samples=6, num_steps=4)
+    m = ebmbd.EBMBD(num_samples=6, num_steps=4, noise_correlation=10.0, correlated_fraction=0.5)
     key = jax.random.PRNGKey(3)
     eps = np.asarray(m.draw_noise(key, (6, 30, 2)))
     z = np.asarray(ebmbd.MBD(num_samples=6, num_steps=4).draw_noise(key, (6, 30, 2)))

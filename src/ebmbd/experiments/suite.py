@@ -33,12 +33,15 @@ from ebmbd.envs import families as F
 from ebmbd.experiments import arguments, common
 
 METHODS = ("mbd", "eb-mbd-paper", "eb-mbd", "mppi", "cem")
+#: Measured candidates for the default, run only when named in ``--methods``.
+CANDIDATES = ("eb-mbd-smooth-half",)
 LABELS = {
     "mbd": "MBD",
     "eb-mbd-paper": "EB-MBD (paper schedule)",
     "eb-mbd": "EB-MBD (default)",
     "mppi": "MPPI",
     "cem": "CEM",
+    "eb-mbd-smooth-half": "EB-MBD (half smooth noise)",
 }
 
 
@@ -54,6 +57,8 @@ def methods(num_samples: int, num_steps: int) -> dict:
         "eb-mbd": EBMBD(**size),
         "mppi": MPPI(**size),
         "cem": CEM(**size),
+        # half the samples with noise smoothed over 10 steps (docs/suite.md)
+        "eb-mbd-smooth-half": EBMBD(**size, noise_correlation=10.0, correlated_fraction=0.5),
     }
 
 
@@ -200,9 +205,9 @@ def main(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     names = [m.strip() for m in args.methods.split(",") if m.strip()]
-    unknown = [m for m in names if m not in METHODS]
+    unknown = [m for m in names if m not in METHODS + CANDIDATES]
     if unknown:
-        raise ValueError(f"unknown method(s) {unknown}; choose from {', '.join(METHODS)}")
+        raise ValueError(f"unknown method(s) {unknown}; choose from {', '.join(METHODS + CANDIDATES)}")
     for nm in ("seeds", "samples", "steps"):
         if getattr(args, nm) <= 0:
             raise ValueError(f"--{nm} must be positive, got {getattr(args, nm)}")

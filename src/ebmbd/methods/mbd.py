@@ -274,12 +274,6 @@ def spread_weights(cost: jnp.ndarray, extra: jnp.ndarray, valid: jnp.ndarray, qu
     return masked_softmax(logits, valid & jnp.isfinite(logits))
 
 
-#: The default's sampling noise: a fraction ``DEFAULT_CORRELATED_FRACTION`` of the samples is
-#: smoothed along the horizon over ``DEFAULT_CORRELATION`` steps, the others are white.
-DEFAULT_CORRELATION = 10.0
-DEFAULT_CORRELATED_FRACTION = 0.5
-
-
 def correlated(z: jnp.ndarray, length: float) -> jnp.ndarray:
     """Smooth standard-normal draws z (N, H, ...) along axis 1 with a Gaussian kernel.
 
@@ -307,9 +301,7 @@ class EBMBD(MBD):
     λ set by the spread of the samples' costs), the :class:`~ebmbd.barriers.AdaptiveBarrier`
     (offsets measured in the constraint's own units), ``fallback_window=1.0`` (an infeasible
     final iterate is replaced by the cheapest feasible sample of the whole run) and
-    ``output_rule="iterate"`` (a feasible final iterate is returned as it is), and half
-    the samples drawn with noise smoothed over 10 steps of the horizon (the others white,
-    ``noise_correlation``, ``correlated_fraction``). With
+    ``output_rule="iterate"`` (a feasible final iterate is returned as it is). With
     ``"auto"``, ``"ess"`` or ``"cost-spread"`` the output rule defaults to
     ``"lowest-cost"`` and the window to 1.0. With a numeric temperature
     ``fallback_window`` and ``output_rule`` default to the base method's 0.1 and
@@ -342,14 +334,11 @@ class EBMBD(MBD):
             it by the alive sample of largest weight (one extra evaluation per step).
         noise_correlation: ℓ > 0 smooths the sampling noise of trajectory decisions
             along the horizon with a Gaussian kernel of ℓ steps (unit variance per entry).
-            Default: ℓ = 10 with ``temperature="spread"`` (the default), else 0 (white noise).
-        correlated_fraction: the fraction f of the samples whose noise is smoothed (every
-            1/f-th sample; the others white). Default: 0.5 with ``temperature="spread"`` and
-            ``noise_correlation`` not given, else 1. White and smooth noise explore
-            differently (smooth noise bends a whole stretch of the trajectory, so it finds
-            gaps to the side of the path; white noise perturbs single steps); the weights
-            choose between the two kinds each step. ``noise_correlation=0`` is white
-            noise for every sample.
+        correlated_fraction: the fraction f of the samples whose noise is smoothed when
+            ℓ > 0 (every 1/f-th sample; the others white). Smooth noise bends a whole
+            stretch of the trajectory, white noise single steps; the weights choose between
+            the two kinds each step (measured in ``docs/suite.md``: it finds side gaps in a
+            wall, and loses arrival on other families).
         chains: C > 1 runs C independent reverse processes on N / C samples each (restarts
             within the budget: each chain its own weights and barrier schedule); the plan
             returned is the chain whose feasible samples of the last step reach the lowest
@@ -365,8 +354,8 @@ class EBMBD(MBD):
     spread_lambda: float = 0.1
     restore: bool = False
     safeguard: bool = False
-    noise_correlation: float | None = None
-    correlated_fraction: float | None = None
+    noise_correlation: float = 0.0
+    correlated_fraction: float = 1.0
     chains: int = 1
 
     name: ClassVar[str] = "eb-mbd"
@@ -379,11 +368,6 @@ class EBMBD(MBD):
         if self.output_rule is None:
             rule = "lowest-cost" if auto and self.temperature != "spread" else "iterate"
             object.__setattr__(self, "output_rule", rule)
-        mixture = self.temperature == "spread" and self.noise_correlation is None
-        if self.noise_correlation is None:
-            object.__setattr__(self, "noise_correlation", DEFAULT_CORRELATION if mixture else 0.0)
-        if self.correlated_fraction is None:
-            object.__setattr__(self, "correlated_fraction", DEFAULT_CORRELATED_FRACTION if mixture else 1.0)
         super().__post_init__()
         if not 0 < self.spread_quantile <= 1:
             raise ValueError(f"spread_quantile must be in (0, 1], got {self.spread_quantile}; a quantile")
