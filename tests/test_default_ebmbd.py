@@ -56,6 +56,37 @@ def test_default_is_spread_temperature_with_iterate_output():
         ebmbd.EBMBD(temperature="spred")
 
 
+def test_noise_mixture_options():
+    m = ebmbd.EBMBD(num_samples=8, num_steps=4)
+    assert (m.noise_correlation, m.correlated_fraction) == (0.0, 1.0)  # the default: white noise
+    with pytest.raises(ValueError, match="correlated_fraction"):
+        ebmbd.EBMBD(correlated_fraction=1.5)
+
+
+def test_half_smooth_noise_smooths_every_other_sample():
+    """Samples 1, 3, 5, ... get the white draws smoothed by the unit-norm Gaussian kernel; 0, 2, ... white."""
+    import jax
+
+    from ebmbd.methods.mbd import correlated
+
+    m = ebmbd.EBMBD(num_samples=6, num_steps=4, noise_correlation=10.0, correlated_fraction=0.5)
+    key = jax.random.PRNGKey(3)
+    eps = np.asarray(m.draw_noise(key, (6, 30, 2)))
+    z = np.asarray(ebmbd.MBD(num_samples=6, num_steps=4).draw_noise(key, (6, 30, 2)))
+    t = np.arange(30.0)
+    k = np.exp(-((t[:, None] - t[None, :]) ** 2) / (2 * 10.0**2))
+    k /= np.sqrt((k * k).sum(axis=1, keepdims=True))
+    np.testing.assert_array_equal(eps[0::2], z[0::2])
+    np.testing.assert_allclose(eps[1::2], np.einsum("tj,njd->ntd", k, z[1::2]), rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(
+        eps[1::2], np.asarray(correlated(jnp.asarray(z), 10.0))[1::2], rtol=1e-5, atol=1e-6
+    )
+    # a black-box decision (one axis) is left white
+    np.testing.assert_array_equal(
+        np.asarray(m.draw_noise(key, (6, 5))), np.asarray(jax.random.normal(key, (6, 5)))
+    )
+
+
 def test_spread_temperature_weights_are_scale_free():
     """Default weights: J -> aJ leaves them unchanged, and so does a constant added to the barrier."""
     from ebmbd.problems import Evaluation
@@ -74,3 +105,54 @@ def test_spread_temperature_weights_are_scale_free():
     np.testing.assert_allclose(w(10.0 * cost), w0, atol=1e-5)
     np.testing.assert_allclose(w(0.1 * cost), w0, atol=1e-5)
     np.testing.assert_allclose(w(cost, shift=4.6), w0, atol=1e-5)  # constraint x100: b shifts by μ log 100
+
+
+def test_chains_option_is_validated():
+    assert ebmbd.EBMBD().chains == 1
+    with pytest.raises(ValueError, match="chains"):
+        ebmbd.EBMBD(num_samples=8, chains=0)
+    with pytest.raises(ValueError, match="multiple of chains"):
+        ebmbd.EBMBD(num_samples=10, chains=3)
+
+
+def test_chains_step_is_each_chain_on_its_own_samples():
+    """chains=C on N samples: chain c's update is the one-chain update on its N / C samples alone."""
+    from ebmbd.methods.mbd import MBDState
+    from ebmbd.problems import Evaluation
+
+    shape, n, c = (3, 2), 6, 2
+    multi = ebmbd.EBMBD(num_samples=n * c, num_steps=5, chains=c)
+    single = ebmbd.EBMBD(num_samples=n, num_steps=5)
+    rng = np.random.default_rng(2)
+    state = multi.init(shape, jnp.asarray(np.array([0, 1], np.uint32)))
+    assert state.x.shape == (c, *shape)
+    for k in range(3):  # k = 0 calibrates each chain's barrier, then the offsets differ per chain
+        samples = jnp.asarray(rng.normal(size=(n * c, *shape)), jnp.float32)
+        ev = Evaluation(
+            jnp.asarray(rng.gamma(2.0, 5.0, n * c), jnp.float32),
+            jnp.asarray(rng.normal(0.0, 1.0, (n * c, 2)) - [0.0, 2.0 * k], jnp.float32),
+        )
+        new, alive = multi.step(state, k, samples, ev, None)
+        for i in range(c):
+            part = slice(i * n, (i + 1) * n)
+            own = MBDState(state.x[i], type(state.barrier)(*(v[i] for v in state.barrier)))
+            expect, expect_alive = single.step(
+                own, k, samples[part], Evaluation(ev.cost[part], ev.constraints[part]), None
+            )
+            np.testing.assert_allclose(np.asarray(new.x[i]), np.asarray(expect.x), rtol=1e-5, atol=1e-6)
+            np.testing.assert_array_equal(np.asarray(alive[part]), np.asarray(expect_alive))
+            np.testing.assert_allclose(
+                [float(v[i]) for v in new.barrier], [float(v) for v in expect.barrier], rtol=1e-6
+            )
+        np.testing.assert_array_equal(np.asarray(multi.iterate(new)), np.asarray(new.x[int(new.chain)]))
+        state = new
+
+
+def test_chains_solve_returns_one_plan_of_the_right_shape():
+    from problems import point_problem
+
+    problem = point_problem(constraint=lambda x: jnp.linalg.norm(x - 1.5) - 0.5)
+    r = ebmbd.solve(problem, ebmbd.EBMBD(num_samples=32, num_steps=10, chains=4), 0)
+    assert np.asarray(r.decision).shape == tuple(problem.decision_shape)
+    assert r.history.offset.shape == (10,)
+    assert bool(r.feasible) == (float(r.margin) >= 0)

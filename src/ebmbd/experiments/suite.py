@@ -36,6 +36,8 @@ from ebmbd.experiments import arguments, common
 METHODS = ("mbd", "eb-mbd-paper", "eb-mbd", "mppi", "cem")
 #: Reference solvers, run only when named in ``--methods``: they enter "cost / best".
 REFERENCES = ("shooting-nlp", "eb-mbd-10x")
+#: Measured candidates for the default, run only when named in ``--methods``.
+CANDIDATES = ("eb-mbd-smooth-half",)
 LABELS = {
     "mbd": "MBD",
     "eb-mbd-paper": "EB-MBD (paper schedule)",
@@ -44,6 +46,7 @@ LABELS = {
     "cem": "CEM",
     "shooting-nlp": "SLSQP shooting, 4 starts",
     "eb-mbd-10x": "EB-MBD (default), 10x samples",
+    "eb-mbd-smooth-half": "EB-MBD (half smooth noise)",
 }
 
 
@@ -67,6 +70,8 @@ def methods(num_samples: int, num_steps: int) -> dict:
         "cem": CEM(**size),
         "shooting-nlp": ShootingNLP(starts=4),
         "eb-mbd-10x": EBMBD(num_samples=10 * num_samples, num_steps=num_steps),
+        # half the samples with noise smoothed over 10 steps (docs/suite.md)
+        "eb-mbd-smooth-half": EBMBD(**size, noise_correlation=10.0, correlated_fraction=0.5),
     }
 
 
@@ -185,8 +190,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--methods",
         default=",".join(METHODS),
-        help=f"comma-separated subset of {','.join(METHODS)} (default: all), and the references "
-        f"{','.join(REFERENCES)}",
+        help=f"comma-separated subset of {','.join(METHODS)} (default: all), the references "
+        f"{','.join(REFERENCES)} and the candidates {','.join(CANDIDATES)}",
     )
     p.add_argument("--families", default=None, help="comma-separated base families (default: all)")
     p.add_argument("--no-variants", action="store_true", help="skip the cost and constraint scale variants")
@@ -254,9 +259,10 @@ def main(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     names = [m.strip() for m in args.methods.split(",") if m.strip()]
-    unknown = [m for m in names if m not in METHODS + REFERENCES]
+    known = METHODS + REFERENCES + CANDIDATES
+    unknown = [m for m in names if m not in known]
     if unknown:
-        raise ValueError(f"unknown method(s) {unknown}; choose from {', '.join(METHODS + REFERENCES)}")
+        raise ValueError(f"unknown method(s) {unknown}; choose from {', '.join(known)}")
     for nm in ("seeds", "samples", "steps"):
         if getattr(args, nm) <= 0:
             raise ValueError(f"--{nm} must be positive, got {getattr(args, nm)}")
