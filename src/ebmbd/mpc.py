@@ -220,6 +220,34 @@ class Tightened:
         return getattr(self.problem, name)
 
 
+@dataclass(frozen=True, eq=False)
+class Restoration:
+    """The feasibility-restoration problem of ``problem``: minimise the constraint deficit.
+
+    J_r(x) = max(0, -g(x)), with g the aggregated margin (min over the entries) of
+    ``problem``, and no constraint. Every sample is alive, so the samples are ranked by
+    how far they are from feasible even where the hard barrier of ``problem`` leaves
+    them all dead; a plan with g >= 0 has J_r = 0. This is the restoration phase of
+    SQP and interior-point solvers: recover feasibility first, then return to the cost
+    (the next replan warm-starts from the restored plan with the task's cost).
+    """
+
+    problem: Any
+
+    @property
+    def decision_shape(self):
+        return self.problem.decision_shape
+
+    def evaluate(self, decisions):
+        ev = self.problem.evaluate(decisions)
+        deficit = jnp.maximum(0.0, -aggregate_margin(ev.constraints))
+        deficit = jnp.where(jnp.isnan(deficit), jnp.inf, deficit)
+        return Evaluation(deficit.astype(ev.cost.dtype), jnp.ones_like(ev.constraints[:, :1]))
+
+    def outputs(self, decision):
+        return self.problem.outputs(decision)
+
+
 _COMPILED: dict = {}
 
 
@@ -247,8 +275,9 @@ class Tick:
         offset: c_s at the first step of the replan in force (0 without a barrier).
         solve_s: wall time of the replan made at this tick (0 if none).
         backup_used: the executed plan is the backup, a new plan having been infeasible.
-        status: ``"plan"`` (a replan adopted), ``"backup"``, ``"unsafe"`` (no plan feasible
-            from the measurement), ``"follow"`` (no replan this tick).
+        status: ``"plan"`` (a replan adopted), ``"backup"``, ``"restored"`` (neither was
+            feasible, the restoration's plan is), ``"unsafe"`` (no plan feasible from the
+            measurement), ``"follow"`` (no replan this tick).
         margin: model margin of the executed plan when it was checked last.
     """
 
@@ -272,6 +301,7 @@ class Episode:
     clearance: np.ndarray  # (T+1,) true clearance of x_0..x_T
     replans: int
     cold_replans: int  # replans run cold (every step) because no feasible plan was held
+    restorations: int  # feasibility-restoration solves (the first plan's included)
     backups: int
     unsafe: int
     evaluations: int  # sample evaluations of every replan after the first plan
@@ -322,6 +352,11 @@ class Controller:
         open_loop: never replan: execute the first plan blind.
         tighten: δ >= 0, the constraint margin every plan must keep for the model
             (:class:`Tightened`); the shield checks the tightened constraint too.
+        restore: with the shield, when neither the new plan nor the backup is feasible
+            from the measurement (and when the first plan is not feasible), run a
+            feasibility-restoration solve (:class:`Restoration`) from the one of them
+            with the larger margin, with the replan's budget, and execute the candidate
+            with the largest margin. False: the larger margin of the two.
 
     Compiled pieces are cached per ``task.cache_key`` (or the task's id when it has
     none): tasks with equal keys must build problems of the same structure, differing
@@ -339,6 +374,7 @@ class Controller:
     realtime: bool = False
     open_loop: bool = False
     tighten: float = 0.0
+    restore: bool = True
 
     def __post_init__(self):
         if not isinstance(self.method, Method):
@@ -404,6 +440,15 @@ class Controller:
             def go(params, plan, key):
                 return _run_reverse_process(task._problem(params), method, key)
 
+        elif which == "restore":  # from ``plan``, warm when warm replans are configured
+            base, steps, start = self.method, self.warm_steps, self.warm_from
+
+            def go(params, plan, key):
+                method = warm_start(base, plan, steps, start) if steps else base
+                out = _run_reverse_process(Restoration(task._problem(params)), method, key)
+                ev = task._problem(params).evaluate(jnp.broadcast_to(out["decision"], (base.num_samples, *plan.shape)))
+                return {"decision": out["decision"], "margin": aggregate_margin(ev.constraints)[0]}
+
         else:  # "check": the model margin and cost of one plan from the measured state
             rows = self.method.num_samples  # the batch shape of the solves: evaluators compiled for it serve
 
@@ -427,7 +472,7 @@ class Controller:
         if which == "first":
             m = self.initial_method or self.method
             return m.num_samples * m.num_steps
-        if which == "warm":
+        if which == "warm" or (which == "restore" and self.warm_steps):
             return self.method.num_samples * int(self.warm_steps)
         return self.method.num_samples * self.method.num_steps
 
@@ -436,7 +481,10 @@ class Controller:
         params = self.task.params(measurement, 0)
         plan = np.zeros(self.task.decision_shape, np.float32)
         key = jax.random.PRNGKey(0)
-        for which in ("first", "check") + (("warm",) if self.warm_steps and not self.open_loop else ()):
+        pieces = ("first", "check") + (("warm",) if self.warm_steps and not self.open_loop else ())
+        if self.shield and self.restore:
+            pieces += ("restore",)
+        for which in pieces:
             self._solve(which, params, plan, key)
 
     # -- the loop -------------------------------------------------------------
@@ -451,6 +499,14 @@ class Controller:
         first, first_s = self._solve("first", params, zero, jax.random.fold_in(base_key, 0))
         plan = first["decision"].astype(np.float32)
         margin = float(first["margin"])
+        restorations, first_evaluations = 0, self._evaluations("first")
+        if margin < 0 and self.shield and self.restore and not self.open_loop:  # at rest, before the episode
+            rest, rest_s = self._solve("restore", params, plan, jax.random.fold_in(base_key, 1_000_000))
+            restorations += 1
+            first_s += rest_s
+            first_evaluations += self._evaluations("restore")
+            if float(rest["margin"]) > margin:
+                plan, margin = rest["decision"].astype(np.float32), float(rest["margin"])
         offset_c = first.get("offset0", 0.0)
         index = 0  # row of ``plan`` applied next
         backup_used = False
@@ -488,7 +544,19 @@ class Controller:
                         new_plan, new_margin = shifted, old_margin
                     status = "backup" if old_margin >= 0 else "unsafe"
                     backups += int(use_backup and old_margin >= 0)
-                    unsafe += int(old_margin < 0 and new_margin < 0)
+                    if old_margin < 0 and self.restore:
+                        # feasibility restoration from the better of the two
+                        rest, rest_s = self._solve("restore", params, new_plan, jax.random.fold_in(base_key, 1_000_000 + t))
+                        restorations += 1
+                        evaluations += self._evaluations("restore")
+                        solve_s += rest_s
+                        replan_wall += rest_s
+                        if float(rest["margin"]) > new_margin:
+                            new_plan, new_margin = rest["decision"].astype(np.float32), float(rest["margin"])
+                            use_backup = False
+                        if new_margin >= 0:
+                            status = "restored"
+                    unsafe += int(new_margin < 0)
                 else:
                     status = "plan"
                 delay = math.ceil(solve_s / dt) if self.realtime else 0
@@ -529,10 +597,11 @@ class Controller:
             clearance=np.asarray(clear),
             replans=replans,
             cold_replans=cold_replans,
+            restorations=restorations,
             backups=backups,
             unsafe=unsafe,
             evaluations=evaluations,
-            first_evaluations=self._evaluations("first"),
+            first_evaluations=first_evaluations,
             first_solve_s=first_s,
             loop_wall_s=loop_wall,
             simulated_s=steps * dt,

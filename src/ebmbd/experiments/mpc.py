@@ -56,15 +56,30 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--horizon", type=int, default=None, help="plan horizon H (uvms 100, 2d 40)")
     p.add_argument("--episode-steps", type=int, default=None, help="steps per episode (uvms 100, 2d 80)")
     p.add_argument("--margin", type=float, default=None, help="tightening δ (uvms 0.005 m, 2d 0.1)")
+    p.add_argument("--warm-from", type=float, default=None, help="progress a warm replan starts at (0.5)")
     p.add_argument("--realtime", action="store_true", help="delay plans by their wall time")
 
 
 DEFAULTS = {
     "uvms": dict(
-        replan_every=10, warm_steps=6, samples=128, steps=60, horizon=100, episode_steps=100, margin=0.005
+        replan_every=10,
+        warm_steps=6,
+        warm_from=0.5,
+        samples=128,
+        steps=60,
+        horizon=100,
+        episode_steps=100,
+        margin=0.005,
     ),
     "2d": dict(
-        replan_every=2, warm_steps=10, samples=256, steps=100, horizon=40, episode_steps=80, margin=0.1
+        replan_every=2,
+        warm_steps=10,
+        warm_from=0.5,
+        samples=256,
+        steps=100,
+        horizon=40,
+        episode_steps=80,
+        margin=0.1,
     ),
 }
 MARGIN_RAMP = {"uvms": 10, "2d": 5}
@@ -83,6 +98,8 @@ def settings(args) -> dict:
             raise ValueError(f"--{k.replace('_', '-')} must be a positive integer, got {cfg[k]!r}")
     if cfg["warm_steps"] > cfg["steps"]:
         raise ValueError(f"--warm-steps ({cfg['warm_steps']}) must be <= --steps ({cfg['steps']})")
+    if not (math.isfinite(cfg["warm_from"]) and 0 <= cfg["warm_from"] < 1):
+        raise ValueError(f"--warm-from must be in [0, 1), got {cfg['warm_from']}")
     if not (math.isfinite(cfg["margin"]) and cfg["margin"] >= 0):
         raise ValueError(f"--margin must be a number >= 0, got {cfg['margin']}")
     cfg.update(task=args.task, realtime=bool(args.realtime))
@@ -167,6 +184,7 @@ def controller(cfg: dict, name: str, task):
         method,
         replan_every=cfg["replan_every"],
         warm_steps=cfg["warm_steps"],
+        warm_from=cfg.get("warm_from", 0.5),
         shield=name in SHIELDED,
         realtime=cfg["realtime"],
         open_loop=name == "open-loop",
@@ -209,6 +227,7 @@ def episode(cfg: dict, name: str, seed: int, progress=None) -> tuple[dict, dict,
         "first_feasible": ep.first_feasible,
         "replans": ep.replans,
         "cold_replans": ep.cold_replans,
+        "restorations": ep.restorations,
         "backups": ep.backups,
         "unsafe": ep.unsafe,
         "evaluations": ep.evaluations,
@@ -366,7 +385,7 @@ def add_episode_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gain-error", type=float, default=0.1, help="UVMS: thruster gain error (default 0.1)")
     p.add_argument("--drift", type=float, default=0.02, help="2D: drift per step (default 0.02)")
     for k in DEFAULTS["uvms"]:
-        p.add_argument("--" + k.replace("_", "-"), type=float if k == "margin" else int, default=None)
+        p.add_argument("--" + k.replace("_", "-"), type=float if k in ("margin", "warm_from") else int, default=None)
     p.add_argument("--realtime", action="store_true", help="delay each plan by its wall time")
     p.add_argument("--video", help="UVMS: write a GIF (or .mp4) of the executed episode here")
     p.add_argument("--plot", help="write a PNG of the true clearance over time here")
