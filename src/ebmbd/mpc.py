@@ -222,17 +222,20 @@ class Tightened:
 
 @dataclass(frozen=True, eq=False)
 class Restoration:
-    """The feasibility-restoration problem of ``problem``: minimise the constraint deficit.
+    """The feasibility-restoration problem of ``problem``: its constraint as an ℓ1 penalty.
 
-    J_r(x) = max(0, -g(x)), with g the aggregated margin (min over the entries) of
+    J_r(x) = J(x) + ``penalty`` · Σ_k max(0, -g_k(x)), over the constraint entries g_k of
     ``problem``, and no constraint. Every sample is alive, so the samples are ranked by
     how far they are from feasible even where the hard barrier of ``problem`` leaves
-    them all dead; a plan with g >= 0 has J_r = 0. This is the restoration phase of
-    SQP and interior-point solvers: recover feasibility first, then return to the cost
-    (the next replan warm-starts from the restored plan with the task's cost).
+    them all dead, and among feasible ones by the cost. With one entry per time step
+    (as the 2D task has) each violating state counts, so a plan is not excused a near
+    violation by a worse one later. This is the restoration phase of SQP and
+    interior-point solvers, here with the exact-penalty (ℓ1) form MPPI's penalty mode
+    uses (the same default weight).
     """
 
     problem: Any
+    penalty: float = 1000.0
 
     @property
     def decision_shape(self):
@@ -240,9 +243,10 @@ class Restoration:
 
     def evaluate(self, decisions):
         ev = self.problem.evaluate(decisions)
-        deficit = jnp.maximum(0.0, -aggregate_margin(ev.constraints))
-        deficit = jnp.where(jnp.isnan(deficit), jnp.inf, deficit)
-        return Evaluation(deficit.astype(ev.cost.dtype), jnp.ones_like(ev.constraints[:, :1]))
+        violation = jnp.sum(jnp.maximum(0.0, -ev.constraints), axis=-1)
+        cost = ev.cost + self.penalty * violation
+        cost = jnp.where(jnp.isnan(cost), jnp.inf, cost)
+        return Evaluation(cost.astype(ev.cost.dtype), jnp.ones_like(ev.constraints[:, :1]))
 
     def outputs(self, decision):
         return self.problem.outputs(decision)
@@ -440,14 +444,24 @@ class Controller:
             def go(params, plan, key):
                 return _run_reverse_process(task._problem(params), method, key)
 
-        elif which == "restore":  # from ``plan``, warm when warm replans are configured
-            base, steps, start = self.method, self.warm_steps, self.warm_from
+        elif which == "restore":  # restoration from noise, then a warm solve of the task from its plan
+            # (``plan`` is unused: a restoration from a plan that failed stays in its basin)
+            base, steps, start = self.method, self.warm_steps or self.method.num_steps, self.warm_from
 
             def go(params, plan, key):
-                method = warm_start(base, plan, steps, start) if steps else base
-                out = _run_reverse_process(Restoration(task._problem(params)), method, key)
-                ev = task._problem(params).evaluate(jnp.broadcast_to(out["decision"], (base.num_samples, *plan.shape)))
-                return {"decision": out["decision"], "margin": aggregate_margin(ev.constraints)[0]}
+                problem = task._problem(params)
+                k1, k2 = jax.random.split(key)
+                restored = _run_reverse_process(Restoration(problem), base, k1)["decision"]
+                polished = _run_reverse_process(problem, warm_start(base, restored, steps, start), k2)
+                rows = (base.num_samples, *plan.shape)
+
+                def margin(x):
+                    return aggregate_margin(problem.evaluate(jnp.broadcast_to(x, rows)).constraints)[0]
+
+                g_r, g_p = margin(restored), margin(polished["decision"])
+                take = (g_p >= 0) | (g_p > g_r)
+                decision = jnp.where(take, polished["decision"], restored)
+                return {"decision": decision, "margin": jnp.where(take, g_p, g_r)}
 
         else:  # "check": the model margin and cost of one plan from the measured state
             rows = self.method.num_samples  # the batch shape of the solves: evaluators compiled for it serve
@@ -472,8 +486,11 @@ class Controller:
         if which == "first":
             m = self.initial_method or self.method
             return m.num_samples * m.num_steps
-        if which == "warm" or (which == "restore" and self.warm_steps):
+        if which == "warm":
             return self.method.num_samples * int(self.warm_steps)
+        if which == "restore":
+            polish = int(self.warm_steps or self.method.num_steps)
+            return self.method.num_samples * (self.method.num_steps + polish)
         return self.method.num_samples * self.method.num_steps
 
     def compile(self, measurement) -> None:
@@ -545,8 +562,9 @@ class Controller:
                     status = "backup" if old_margin >= 0 else "unsafe"
                     backups += int(use_backup and old_margin >= 0)
                     if old_margin < 0 and self.restore:
-                        # feasibility restoration from the better of the two
-                        rest, rest_s = self._solve("restore", params, new_plan, jax.random.fold_in(base_key, 1_000_000 + t))
+                        # feasibility restoration (from noise), then a warm solve from its plan
+                        key = jax.random.fold_in(base_key, 1_000_000 + t)
+                        rest, rest_s = self._solve("restore", params, new_plan, key)
                         restorations += 1
                         evaluations += self._evaluations("restore")
                         solve_s += rest_s

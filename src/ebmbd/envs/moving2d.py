@@ -96,9 +96,9 @@ class MovingCirclesProblem:
 
     Traceable in every array field, so one compilation serves every replan and scene:
     ``x0`` (2,), ``t0`` scalar, ``circles`` (M, 3) at τ = 0, ``velocity`` (M, 2),
-    ``target`` (2,). ``evaluate(decisions (N, H, 2))`` returns J (N,) and g (N, 1), the
-    minimum over the states x_0..x_H and the circles (at τ = t0 + j for state j) of the
-    signed distance, less the tightening δ_j = ``margin`` · min(1, j / ``margin_ramp``) at
+    ``target`` (2,). ``evaluate(decisions (N, H, 2))`` returns J (N,) and g (N, H + 1):
+    entry j is the minimum over the circles (at τ = t0 + j) of the signed distance of
+    state x_j, less the tightening δ_j = ``margin`` · min(1, j / ``margin_ramp``) at
     state j (δ_0 = 0: the measured state cannot be changed, and a drifted state gets
     ``margin_ramp`` steps to regain the margin).
     """
@@ -146,14 +146,13 @@ class MovingCirclesProblem:
         cx = c[:, 0] + tau[:, None] * v[:, 0]  # (H+1, M)
         cy = c[:, 1] + tau[:, None] * v[:, 1]
         d2 = (px[..., None] - cx[1:]) ** 2 + (py[..., None] - cy[1:]) ** 2  # (N, H, M)
+        g_path = jnp.min(jnp.sqrt(d2) - c[:, 2], axis=-1)  # (N, H)
         if self.margin > 0:
             j = jnp.arange(1, self.horizon + 1, dtype=dt)
-            delta = self.margin * jnp.minimum(1.0, j / self.margin_ramp)
-            g_path = jnp.min(jnp.min(jnp.sqrt(d2) - c[:, 2], axis=-1) - delta, axis=-1)
-        else:  # √ is monotone: the minimum over time first, (N, M) square roots
-            g_path = jnp.min(jnp.sqrt(jnp.min(d2, axis=1)) - c[:, 2], axis=-1)  # (N,)
+            g_path = g_path - self.margin * jnp.minimum(1.0, j / self.margin_ramp)
         g0 = jnp.min(jnp.sqrt((x0[0] - cx[0]) ** 2 + (x0[1] - cy[0]) ** 2) - c[:, 2])
-        return Evaluation(cost, jnp.minimum(g_path, g0)[:, None])
+        g = jnp.concatenate([jnp.broadcast_to(g0, (g_path.shape[0], 1)), g_path], axis=-1)
+        return Evaluation(cost, g)
 
     def outputs(self, decision):
         px, py, _ = self._positions(decision[None])

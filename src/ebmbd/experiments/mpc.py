@@ -50,7 +50,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gain-error", type=float, default=0.1, help="UVMS: thruster gain error (default 0.1)")
     p.add_argument("--drift", type=float, default=0.02, help="2D: drift per step (default 0.02)")
     p.add_argument("--replan-every", type=int, default=None, help="steps between replans (uvms 10, 2d 2)")
-    p.add_argument("--warm-steps", type=int, default=None, help="steps of a warm replan (uvms 6, 2d 10)")
+    p.add_argument("--warm-steps", type=int, default=None, help="steps of a warm replan (uvms 6, 2d 20)")
     p.add_argument("--samples", type=int, default=None, help="samples per step (uvms 128, 2d 256)")
     p.add_argument("--steps", type=int, default=None, help="reverse steps of a cold solve (uvms 60, 2d 100)")
     p.add_argument("--horizon", type=int, default=None, help="plan horizon H (uvms 100, 2d 40)")
@@ -73,7 +73,7 @@ DEFAULTS = {
     ),
     "2d": dict(
         replan_every=2,
-        warm_steps=10,
+        warm_steps=20,
         warm_from=0.5,
         samples=256,
         steps=100,
@@ -82,7 +82,9 @@ DEFAULTS = {
         margin=0.1,
     ),
 }
-MARGIN_RAMP = {"uvms": 10, "2d": 5}
+# the tightening δ_j = δ min(1, j / ramp) must exceed the drift that can accumulate
+# before the next measurement: 2D, ramp = replan_every = 2, δ_j = 0.05 j >= j (0.02 + 3σ√2)
+MARGIN_RAMP = {"uvms": 10, "2d": 2}
 TOLERANCE_2D = 0.5
 
 
@@ -385,7 +387,8 @@ def add_episode_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gain-error", type=float, default=0.1, help="UVMS: thruster gain error (default 0.1)")
     p.add_argument("--drift", type=float, default=0.02, help="2D: drift per step (default 0.02)")
     for k in DEFAULTS["uvms"]:
-        p.add_argument("--" + k.replace("_", "-"), type=float if k in ("margin", "warm_from") else int, default=None)
+        kind = float if k in ("margin", "warm_from") else int
+        p.add_argument("--" + k.replace("_", "-"), type=kind, default=None)
     p.add_argument("--realtime", action="store_true", help="delay each plan by its wall time")
     p.add_argument("--video", help="UVMS: write a GIF (or .mp4) of the executed episode here")
     p.add_argument("--plot", help="write a PNG of the true clearance over time here")
