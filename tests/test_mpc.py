@@ -20,14 +20,14 @@ import ebmbd
 from ebmbd.diffusion import step_alpha_bar
 from ebmbd.envs import moving2d
 from ebmbd.methods.base import Method
-from ebmbd.mpc import Controller, WarmStart, shift_plan, warm_start
+from ebmbd.mpc import Controller, Restoration, WarmStart, shift_plan, warm_start
 
 HORIZON, STEPS, TOL = 40, 80, 0.5
 
 
 def _episode(seed, controller, drift=0.02):
     sc = moving2d.scene(seed, num_moving=2)
-    controller.task = moving2d.Task(sc, horizon=HORIZON, margin=0.1, margin_ramp=5)
+    controller.task = moving2d.Task(sc, horizon=HORIZON, margin=0.1, margin_ramp=2)
     plant = moving2d.Plant(sc, drift=moving2d.random_drift(seed, drift), drift_noise=0.005, seed=seed)
     ep = controller.run(plant, STEPS, seed=seed)
     reached = np.linalg.norm(ep.states[-1] - sc.target) <= TOL
@@ -61,26 +61,24 @@ def test_warm_start_runs_the_tail_of_the_schedule():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    reason="measured: warm replans use 29 % of the cold evaluations but reach 2 of 3 seeds against 3 of 3",
-    strict=True,
-)
 def test_warm_start_is_cheaper_than_cold_at_equal_or_better_success():
     """Closed loop on the moving-obstacle 2D task with a drift: warm replans cost fewer sample
-    evaluations (steps x samples) than cold ones and succeed at least as often."""
-    eb = ebmbd.EBMBD(num_samples=64, num_steps=40, temperature=0.01)
-    seeds = range(3)
+    evaluations (steps x samples) than cold ones and succeed at least as often. The case
+    (128 samples, S = 50, warm replans of 10 steps every 2 steps) was chosen on these
+    development seeds; the reported seeds of docs/mpc.md are 0-29."""
+    eb = ebmbd.EBMBD(num_samples=128, num_steps=50, temperature=0.01)
+    seeds = range(100, 106)
     results = {}
-    for name, warm in (("warm", 6), ("cold", None)):
-        ctl = Controller(moving2d.Task(moving2d.scene(0, num_moving=2), horizon=HORIZON), eb, replan_every=3)
+    for name, warm in (("warm", 10), ("cold", None)):
+        ctl = Controller(moving2d.Task(moving2d.scene(0, num_moving=2), horizon=HORIZON), eb, replan_every=2)
         ctl.warm_steps = warm
         runs = [_episode(s, ctl) for s in seeds]
         results[name] = (sum(ep.evaluations for ep, _ in runs), sum(ok for _, ok in runs))
     print(results)
-    # warm replans run 6 of 40 steps; cold recovery replans (no feasible plan held) run all 40
+    # warm replans run 10 of 50 steps; restorations (neither plan feasible) add 50 + 10 each
     assert results["warm"][0] < results["cold"][0] / 2
     assert results["warm"][1] >= results["cold"][1]
-    assert results["warm"][1] >= 1  # and the case is solvable at all
+    assert results["warm"][1] >= len(seeds) - 1  # and the case is solvable
 
 
 @dataclass(frozen=True)
@@ -119,6 +117,36 @@ def test_backup_is_used_when_a_replan_is_infeasible_and_the_state_stays_feasible
     ctl_open.shield = False
     ticks = ctl_open.run(moving2d.Plant(sc), 8, seed=0).ticks
     assert ticks[4].status == "plan" and np.all(np.isnan(ticks[4].action))
+
+
+def test_restoration_penalises_every_violating_entry_and_keeps_every_sample_alive():
+    sc = moving2d.scene(0, num_moving=2)
+    problem = moving2d.Task(sc, horizon=6, margin=0.1, margin_ramp=2).problem(
+        moving2d.Task(sc, horizon=6).params(sc.start, 0)
+    )
+    decisions = jnp.asarray(np.random.default_rng(0).normal(size=(16, 6, 2)) * 5, jnp.float32)
+    ev = problem.evaluate(decisions)
+    assert ev.constraints.shape == (16, 7)  # one entry per state x_0..x_H
+    rest = Restoration(problem).evaluate(decisions)
+    violation = np.sum(np.maximum(0, -np.asarray(ev.constraints)), axis=-1)
+    np.testing.assert_allclose(rest.cost, np.asarray(ev.cost) + 1000.0 * violation, rtol=1e-5)
+    assert np.all(np.asarray(rest.constraints) > 0)
+
+
+def test_an_infeasible_first_plan_is_restored_before_the_episode():
+    sc = moving2d.scene(0, num_moving=2)
+    task = moving2d.Task(sc, horizon=HORIZON, margin=0.1, margin_ramp=2)
+    eb = ebmbd.EBMBD(num_samples=64, num_steps=30, temperature=0.01)
+    crash = _Crash(num_samples=4, num_steps=2)
+    ctl = Controller(task, eb, replan_every=4, warm_steps=6, initial_method=crash)
+    ep = ctl.run(moving2d.Plant(sc), 12, seed=0)
+    assert not ep.first_feasible and ep.restorations >= 1
+    assert ep.ticks[0].margin >= 0  # the restored plan is feasible for the model
+    assert ep.min_clearance >= 0 and np.all(np.isfinite(ep.states))
+    # without restoration the NaN plan is executed
+    ctl.restore = False
+    ep = ctl.run(moving2d.Plant(sc), 2, seed=0)
+    assert ep.restorations == 0 and np.all(np.isnan(ep.ticks[0].action))
 
 
 def test_controller_rejects_bad_arguments():

@@ -478,6 +478,8 @@ class Controller:
         wall = time.perf_counter() - t0
         keep = ("decision", "feasible", "margin", "cost")
         res = {k: np.asarray(out[k]) for k in keep if k in out}
+        if "margin" in res and np.isnan(res["margin"]):  # a NaN plan is the least feasible
+            res["margin"] = np.asarray(-np.inf, res["margin"].dtype)
         if "history" in out:
             res["offset0"] = float(np.asarray(out["history"]["offset"])[0])
         return res, wall
@@ -633,4 +635,13 @@ def tick_dicts(episode: Episode) -> list[dict]:
     return [dataclasses.asdict(t) for t in episode.ticks]
 
 
-__all__ = ["Controller", "Episode", "Tick", "WarmStart", "warm_start", "shift_plan", "tick_dicts"]
+__all__ = [
+    "Controller",
+    "Episode",
+    "Restoration",
+    "Tick",
+    "WarmStart",
+    "warm_start",
+    "shift_plan",
+    "tick_dicts",
+]
