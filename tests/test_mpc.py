@@ -64,18 +64,18 @@ def test_warm_start_runs_the_tail_of_the_schedule():
 def test_warm_start_is_cheaper_than_cold_at_equal_or_better_success():
     """Closed loop on the moving-obstacle 2D task with a drift: warm replans cost fewer sample
     evaluations (steps x samples) than cold ones and succeed at least as often. The case
-    (128 samples, S = 50, warm replans of 10 steps every 2 steps) was chosen on these
+    (128 samples, S = 50, warm replans of 16 steps every 2 steps) was chosen on these
     development seeds; the reported seeds of docs/mpc.md are 0-29."""
     eb = ebmbd.EBMBD(num_samples=128, num_steps=50, temperature=0.01)
     seeds = range(100, 106)
     results = {}
-    for name, warm in (("warm", 10), ("cold", None)):
+    for name, warm in (("warm", 16), ("cold", None)):
         ctl = Controller(moving2d.Task(moving2d.scene(0, num_moving=2), horizon=HORIZON), eb, replan_every=2)
         ctl.warm_steps = warm
         runs = [_episode(s, ctl) for s in seeds]
         results[name] = (sum(ep.evaluations for ep, _ in runs), sum(ok for _, ok in runs))
     print(results)
-    # warm replans run 10 of 50 steps; restorations (neither plan feasible) add 50 + 10 each
+    # warm replans run 16 of 50 steps; restorations (neither plan feasible) add 50 + 16 each
     assert results["warm"][0] < results["cold"][0] / 2
     assert results["warm"][1] >= results["cold"][1]
     assert results["warm"][1] >= len(seeds) - 1  # and the case is solvable

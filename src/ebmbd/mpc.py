@@ -23,8 +23,12 @@ state) and a method, and replans every ``replan_every`` control steps:
   measured state (g >= 0 for the model); otherwise the executed plan's remainder
   (the backup, the last plan that was feasible from a measured state, followed by the
   zero action, which holds the tasks here still) is rechecked
-  from the new measurement and kept (``backup_used``); if neither is feasible the
-  one with the larger margin is executed and the tick's status says ``unsafe``.
+  from the new measurement and kept (``backup_used``). If neither is feasible, a
+  feasibility-restoration solve (:class:`Restoration`: the constraint as an ℓ1
+  penalty, so that no sample is dead, from noise, then a warm solve of the task from
+  its plan) proposes a third plan; the one with the largest margin is executed, and
+  the tick's status says ``restored`` if it is feasible, ``unsafe`` if none is. An
+  infeasible first plan is restored the same way, at rest.
 * **Tick log.** One :class:`Tick` per control step: state, action, min clearance of
   the plant, barrier offset c at the replan's first step, solve time, whether the
   backup was used, status.

@@ -8,12 +8,14 @@ gain errors and sensor noise (``ebmbd.envs.uvms.closed_loop``);
 with warm starts of ``--warm-steps`` reverse steps (same samples per step):
 
 * ``eb-mbd``: EB-MBD MPC with the shield (a new plan replaces the executed one
-  only if feasible from the measured state, else the backup's remainder is kept);
+  only if feasible from the measured state, else the backup's remainder is kept;
+  when neither is feasible, a feasibility-restoration solve proposes a third);
 * ``mbd``: MBD MPC; ``mppi``: MPPI with a collision penalty; ``cem``: CEM,
   feasible-first (these adopt every new plan, as MPC libraries do);
 * ``open-loop``: the first EB-MBD plan executed blind.
 
-Every first plan is the method's full cold solve, made before the episode starts.
+Every first plan is the method's full cold solve, made before the episode starts
+(EB-MBD's is restored at rest if it is not feasible).
 Each episode is written atomically to ``DIR/records/<method>__seed<k>.json``
 (executed states ``qpos``, ``success``, ``collided``, ``min_clearance``, the
 clearance over time and the tick log without wall times; deterministic, so a
@@ -284,6 +286,7 @@ def summarise(out: Path, cfg: dict, names, seeds) -> dict:
             "replan_hz": replans / replan_wall if replan_wall > 0 else None,
             "backups": sum(r["backups"] for r in recs),
             "unsafe_replans": sum(r["unsafe"] for r in recs),
+            "restorations": sum(r.get("restorations", 0) for r in recs),
             "cold_replans": sum(r["cold_replans"] for r in recs),
             "replans": sum(r["replans"] for r in recs),
             "evaluations_per_replan": (
