@@ -361,10 +361,11 @@ class Controller:
         tighten: δ >= 0, the constraint margin every plan must keep for the model
             (:class:`Tightened`); the shield checks the tightened constraint too.
         restore: with the shield, when neither the new plan nor the backup is feasible
-            from the measurement (and when the first plan is not feasible), run a
-            feasibility-restoration solve (:class:`Restoration`) from the one of them
-            with the larger margin, with the replan's budget, and execute the candidate
-            with the largest margin. False: the larger margin of the two.
+            from the measurement (and when the first plan is not feasible), solve the
+            restoration problem (:class:`Restoration`) with ``method`` from noise, then
+            the task warm from its plan (``warm_steps``, or S when None; skipped for
+            methods ``warm_start`` does not support), and execute the candidate with the
+            largest margin. False: the larger margin of the new plan and the backup.
 
     Compiled pieces are cached per ``task.cache_key`` (or the task's id when it has
     none): tasks with equal keys must build problems of the same structure, differing
@@ -456,8 +457,11 @@ class Controller:
                 problem = task._problem(params)
                 k1, k2 = jax.random.split(key)
                 restored = _run_reverse_process(Restoration(problem), base, k1)["decision"]
-                polished = _run_reverse_process(problem, warm_start(base, restored, steps, start), k2)
                 rows = (base.num_samples, *plan.shape)
+                if not isinstance(base, MBD | MPPI | CEM):
+                    g = aggregate_margin(problem.evaluate(jnp.broadcast_to(restored, rows)).constraints)[0]
+                    return {"decision": restored, "margin": g}
+                polished = _run_reverse_process(problem, warm_start(base, restored, steps, start), k2)
 
                 def margin(x):
                     return aggregate_margin(problem.evaluate(jnp.broadcast_to(x, rows)).constraints)[0]
@@ -488,6 +492,10 @@ class Controller:
             res["offset0"] = float(np.asarray(out["history"]["offset"])[0])
         return res, wall
 
+    @property
+    def _polishes(self) -> bool:
+        return isinstance(self.method, MBD | MPPI | CEM)
+
     def _evaluations(self, which: str) -> int:
         if which == "first":
             m = self.initial_method or self.method
@@ -495,7 +503,7 @@ class Controller:
         if which == "warm":
             return self.method.num_samples * int(self.warm_steps)
         if which == "restore":
-            polish = int(self.warm_steps or self.method.num_steps)
+            polish = int(self.warm_steps or self.method.num_steps) if self._polishes else 0
             return self.method.num_samples * (self.method.num_steps + polish)
         return self.method.num_samples * self.method.num_steps
 
