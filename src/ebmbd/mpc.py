@@ -23,8 +23,12 @@ state) and a method, and replans every ``replan_every`` control steps:
   measured state (g >= 0 for the model); otherwise the executed plan's remainder
   (the backup, the last plan that was feasible from a measured state, followed by the
   zero action, which holds the tasks here still) is rechecked
-  from the new measurement and kept (``backup_used``); if neither is feasible the
-  one with the larger margin is executed and the tick's status says ``unsafe``.
+  from the new measurement and kept (``backup_used``). If neither is feasible, a
+  feasibility-restoration solve (:class:`Restoration`: the constraint as an ℓ1
+  penalty, so that no sample is dead, from noise, then a warm solve of the task from
+  its plan) proposes a third plan; the one with the largest margin is executed, and
+  the tick's status says ``restored`` if it is feasible, ``unsafe`` if none is. An
+  infeasible first plan is restored the same way, at rest.
 * **Tick log.** One :class:`Tick` per control step: state, action, min clearance of
   the plant, barrier offset c at the replan's first step, solve time, whether the
   backup was used, status.
@@ -220,6 +224,38 @@ class Tightened:
         return getattr(self.problem, name)
 
 
+@dataclass(frozen=True, eq=False)
+class Restoration:
+    """The feasibility-restoration problem of ``problem``: its constraint as an ℓ1 penalty.
+
+    J_r(x) = J(x) + ``penalty`` · Σ_k max(0, -g_k(x)), over the constraint entries g_k of
+    ``problem``, and no constraint. Every sample is alive, so the samples are ranked by
+    how far they are from feasible even where the hard barrier of ``problem`` leaves
+    them all dead, and among feasible ones by the cost. With one entry per time step
+    (as the 2D task has) each violating state counts, so a plan is not excused a near
+    violation by a worse one later. This is the restoration phase of SQP and
+    interior-point solvers, here with the exact-penalty (ℓ1) form MPPI's penalty mode
+    uses (the same default weight).
+    """
+
+    problem: Any
+    penalty: float = 1000.0
+
+    @property
+    def decision_shape(self):
+        return self.problem.decision_shape
+
+    def evaluate(self, decisions):
+        ev = self.problem.evaluate(decisions)
+        violation = jnp.sum(jnp.maximum(0.0, -ev.constraints), axis=-1)
+        cost = ev.cost + self.penalty * violation
+        cost = jnp.where(jnp.isnan(cost), jnp.inf, cost)
+        return Evaluation(cost.astype(ev.cost.dtype), jnp.ones_like(ev.constraints[:, :1]))
+
+    def outputs(self, decision):
+        return self.problem.outputs(decision)
+
+
 _COMPILED: dict = {}
 
 
@@ -247,8 +283,9 @@ class Tick:
         offset: c_s at the first step of the replan in force (0 without a barrier).
         solve_s: wall time of the replan made at this tick (0 if none).
         backup_used: the executed plan is the backup, a new plan having been infeasible.
-        status: ``"plan"`` (a replan adopted), ``"backup"``, ``"unsafe"`` (no plan feasible
-            from the measurement), ``"follow"`` (no replan this tick).
+        status: ``"plan"`` (a replan adopted), ``"backup"``, ``"restored"`` (neither was
+            feasible, the restoration's plan is), ``"unsafe"`` (no plan feasible from the
+            measurement), ``"follow"`` (no replan this tick).
         margin: model margin of the executed plan when it was checked last.
     """
 
@@ -272,6 +309,7 @@ class Episode:
     clearance: np.ndarray  # (T+1,) true clearance of x_0..x_T
     replans: int
     cold_replans: int  # replans run cold (every step) because no feasible plan was held
+    restorations: int  # feasibility-restoration solves (the first plan's included)
     backups: int
     unsafe: int
     evaluations: int  # sample evaluations of every replan after the first plan
@@ -322,6 +360,12 @@ class Controller:
         open_loop: never replan: execute the first plan blind.
         tighten: δ >= 0, the constraint margin every plan must keep for the model
             (:class:`Tightened`); the shield checks the tightened constraint too.
+        restore: with the shield, when neither the new plan nor the backup is feasible
+            from the measurement (and when the first plan is not feasible), solve the
+            restoration problem (:class:`Restoration`) with ``method`` from noise, then
+            the task warm from its plan (``warm_steps``, or S when None; skipped for
+            methods ``warm_start`` does not support), and execute the candidate with the
+            largest margin. False: the larger margin of the new plan and the backup.
 
     Compiled pieces are cached per ``task.cache_key`` (or the task's id when it has
     none): tasks with equal keys must build problems of the same structure, differing
@@ -339,6 +383,7 @@ class Controller:
     realtime: bool = False
     open_loop: bool = False
     tighten: float = 0.0
+    restore: bool = True
 
     def __post_init__(self):
         if not isinstance(self.method, Method):
@@ -404,6 +449,28 @@ class Controller:
             def go(params, plan, key):
                 return _run_reverse_process(task._problem(params), method, key)
 
+        elif which == "restore":  # restoration from noise, then a warm solve of the task from its plan
+            # (``plan`` is unused: a restoration from a plan that failed stays in its basin)
+            base, steps, start = self.method, self.warm_steps or self.method.num_steps, self.warm_from
+
+            def go(params, plan, key):
+                problem = task._problem(params)
+                k1, k2 = jax.random.split(key)
+                restored = _run_reverse_process(Restoration(problem), base, k1)["decision"]
+                rows = (base.num_samples, *plan.shape)
+                if not isinstance(base, MBD | MPPI | CEM):
+                    g = aggregate_margin(problem.evaluate(jnp.broadcast_to(restored, rows)).constraints)[0]
+                    return {"decision": restored, "margin": g}
+                polished = _run_reverse_process(problem, warm_start(base, restored, steps, start), k2)
+
+                def margin(x):
+                    return aggregate_margin(problem.evaluate(jnp.broadcast_to(x, rows)).constraints)[0]
+
+                g_r, g_p = margin(restored), margin(polished["decision"])
+                take = (g_p >= 0) | (g_p > g_r)
+                decision = jnp.where(take, polished["decision"], restored)
+                return {"decision": decision, "margin": jnp.where(take, g_p, g_r)}
+
         else:  # "check": the model margin and cost of one plan from the measured state
             rows = self.method.num_samples  # the batch shape of the solves: evaluators compiled for it serve
 
@@ -419,9 +486,15 @@ class Controller:
         wall = time.perf_counter() - t0
         keep = ("decision", "feasible", "margin", "cost")
         res = {k: np.asarray(out[k]) for k in keep if k in out}
+        if "margin" in res and np.isnan(res["margin"]):  # a NaN plan is the least feasible
+            res["margin"] = np.asarray(-np.inf, res["margin"].dtype)
         if "history" in out:
             res["offset0"] = float(np.asarray(out["history"]["offset"])[0])
         return res, wall
+
+    @property
+    def _polishes(self) -> bool:
+        return isinstance(self.method, MBD | MPPI | CEM)
 
     def _evaluations(self, which: str) -> int:
         if which == "first":
@@ -429,6 +502,9 @@ class Controller:
             return m.num_samples * m.num_steps
         if which == "warm":
             return self.method.num_samples * int(self.warm_steps)
+        if which == "restore":
+            polish = int(self.warm_steps or self.method.num_steps) if self._polishes else 0
+            return self.method.num_samples * (self.method.num_steps + polish)
         return self.method.num_samples * self.method.num_steps
 
     def compile(self, measurement) -> None:
@@ -436,7 +512,10 @@ class Controller:
         params = self.task.params(measurement, 0)
         plan = np.zeros(self.task.decision_shape, np.float32)
         key = jax.random.PRNGKey(0)
-        for which in ("first", "check") + (("warm",) if self.warm_steps and not self.open_loop else ()):
+        pieces = ("first", "check") + (("warm",) if self.warm_steps and not self.open_loop else ())
+        if self.shield and self.restore:
+            pieces += ("restore",)
+        for which in pieces:
             self._solve(which, params, plan, key)
 
     # -- the loop -------------------------------------------------------------
@@ -451,6 +530,14 @@ class Controller:
         first, first_s = self._solve("first", params, zero, jax.random.fold_in(base_key, 0))
         plan = first["decision"].astype(np.float32)
         margin = float(first["margin"])
+        restorations, first_evaluations = 0, self._evaluations("first")
+        if margin < 0 and self.shield and self.restore and not self.open_loop:  # at rest, before the episode
+            rest, rest_s = self._solve("restore", params, plan, jax.random.fold_in(base_key, 1_000_000))
+            restorations += 1
+            first_s += rest_s
+            first_evaluations += self._evaluations("restore")
+            if float(rest["margin"]) > margin:
+                plan, margin = rest["decision"].astype(np.float32), float(rest["margin"])
         offset_c = first.get("offset0", 0.0)
         index = 0  # row of ``plan`` applied next
         backup_used = False
@@ -488,7 +575,20 @@ class Controller:
                         new_plan, new_margin = shifted, old_margin
                     status = "backup" if old_margin >= 0 else "unsafe"
                     backups += int(use_backup and old_margin >= 0)
-                    unsafe += int(old_margin < 0 and new_margin < 0)
+                    if old_margin < 0 and self.restore:
+                        # feasibility restoration (from noise), then a warm solve from its plan
+                        key = jax.random.fold_in(base_key, 1_000_000 + t)
+                        rest, rest_s = self._solve("restore", params, new_plan, key)
+                        restorations += 1
+                        evaluations += self._evaluations("restore")
+                        solve_s += rest_s
+                        replan_wall += rest_s
+                        if float(rest["margin"]) > new_margin:
+                            new_plan, new_margin = rest["decision"].astype(np.float32), float(rest["margin"])
+                            use_backup = False
+                        if new_margin >= 0:
+                            status = "restored"
+                    unsafe += int(new_margin < 0)
                 else:
                     status = "plan"
                 delay = math.ceil(solve_s / dt) if self.realtime else 0
@@ -529,10 +629,11 @@ class Controller:
             clearance=np.asarray(clear),
             replans=replans,
             cold_replans=cold_replans,
+            restorations=restorations,
             backups=backups,
             unsafe=unsafe,
             evaluations=evaluations,
-            first_evaluations=self._evaluations("first"),
+            first_evaluations=first_evaluations,
             first_solve_s=first_s,
             loop_wall_s=loop_wall,
             simulated_s=steps * dt,
@@ -546,4 +647,13 @@ def tick_dicts(episode: Episode) -> list[dict]:
     return [dataclasses.asdict(t) for t in episode.ticks]
 
 
-__all__ = ["Controller", "Episode", "Tick", "WarmStart", "warm_start", "shift_plan", "tick_dicts"]
+__all__ = [
+    "Controller",
+    "Episode",
+    "Restoration",
+    "Tick",
+    "WarmStart",
+    "warm_start",
+    "shift_plan",
+    "tick_dicts",
+]

@@ -8,12 +8,14 @@ gain errors and sensor noise (``ebmbd.envs.uvms.closed_loop``);
 with warm starts of ``--warm-steps`` reverse steps (same samples per step):
 
 * ``eb-mbd``: EB-MBD MPC with the shield (a new plan replaces the executed one
-  only if feasible from the measured state, else the backup's remainder is kept);
+  only if feasible from the measured state, else the backup's remainder is kept;
+  when neither is feasible, a feasibility-restoration solve proposes a third);
 * ``mbd``: MBD MPC; ``mppi``: MPPI with a collision penalty; ``cem``: CEM,
   feasible-first (these adopt every new plan, as MPC libraries do);
 * ``open-loop``: the first EB-MBD plan executed blind.
 
-Every first plan is the method's full cold solve, made before the episode starts.
+Every first plan is the method's full cold solve, made before the episode starts
+(EB-MBD's is restored at rest if it is not feasible).
 Each episode is written atomically to ``DIR/records/<method>__seed<k>.json``
 (executed states ``qpos``, ``success``, ``collided``, ``min_clearance``, the
 clearance over time and the tick log without wall times; deterministic, so a
@@ -50,24 +52,41 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gain-error", type=float, default=0.1, help="UVMS: thruster gain error (default 0.1)")
     p.add_argument("--drift", type=float, default=0.02, help="2D: drift per step (default 0.02)")
     p.add_argument("--replan-every", type=int, default=None, help="steps between replans (uvms 10, 2d 2)")
-    p.add_argument("--warm-steps", type=int, default=None, help="steps of a warm replan (uvms 6, 2d 10)")
+    p.add_argument("--warm-steps", type=int, default=None, help="steps of a warm replan (uvms 6, 2d 20)")
     p.add_argument("--samples", type=int, default=None, help="samples per step (uvms 128, 2d 256)")
     p.add_argument("--steps", type=int, default=None, help="reverse steps of a cold solve (uvms 60, 2d 100)")
     p.add_argument("--horizon", type=int, default=None, help="plan horizon H (uvms 100, 2d 40)")
     p.add_argument("--episode-steps", type=int, default=None, help="steps per episode (uvms 100, 2d 80)")
     p.add_argument("--margin", type=float, default=None, help="tightening δ (uvms 0.005 m, 2d 0.1)")
+    p.add_argument("--warm-from", type=float, default=None, help="progress a warm replan starts at (0.5)")
     p.add_argument("--realtime", action="store_true", help="delay plans by their wall time")
 
 
 DEFAULTS = {
     "uvms": dict(
-        replan_every=10, warm_steps=6, samples=128, steps=60, horizon=100, episode_steps=100, margin=0.005
+        replan_every=10,
+        warm_steps=6,
+        warm_from=0.5,
+        samples=128,
+        steps=60,
+        horizon=100,
+        episode_steps=100,
+        margin=0.005,
     ),
     "2d": dict(
-        replan_every=2, warm_steps=10, samples=256, steps=100, horizon=40, episode_steps=80, margin=0.1
+        replan_every=2,
+        warm_steps=20,
+        warm_from=0.5,
+        samples=256,
+        steps=100,
+        horizon=40,
+        episode_steps=80,
+        margin=0.1,
     ),
 }
-MARGIN_RAMP = {"uvms": 10, "2d": 5}
+# the tightening δ_j = δ min(1, j / ramp) must exceed the drift that can accumulate
+# before the next measurement: 2D, ramp = replan_every = 2, δ_j = 0.05 j >= j (0.02 + 3σ√2)
+MARGIN_RAMP = {"uvms": 10, "2d": 2}
 TOLERANCE_2D = 0.5
 
 
@@ -83,6 +102,8 @@ def settings(args) -> dict:
             raise ValueError(f"--{k.replace('_', '-')} must be a positive integer, got {cfg[k]!r}")
     if cfg["warm_steps"] > cfg["steps"]:
         raise ValueError(f"--warm-steps ({cfg['warm_steps']}) must be <= --steps ({cfg['steps']})")
+    if not (math.isfinite(cfg["warm_from"]) and 0 <= cfg["warm_from"] < 1):
+        raise ValueError(f"--warm-from must be in [0, 1), got {cfg['warm_from']}")
     if not (math.isfinite(cfg["margin"]) and cfg["margin"] >= 0):
         raise ValueError(f"--margin must be a number >= 0, got {cfg['margin']}")
     cfg.update(task=args.task, realtime=bool(args.realtime))
@@ -167,6 +188,7 @@ def controller(cfg: dict, name: str, task):
         method,
         replan_every=cfg["replan_every"],
         warm_steps=cfg["warm_steps"],
+        warm_from=cfg.get("warm_from", 0.5),
         shield=name in SHIELDED,
         realtime=cfg["realtime"],
         open_loop=name == "open-loop",
@@ -209,6 +231,7 @@ def episode(cfg: dict, name: str, seed: int, progress=None) -> tuple[dict, dict,
         "first_feasible": ep.first_feasible,
         "replans": ep.replans,
         "cold_replans": ep.cold_replans,
+        "restorations": ep.restorations,
         "backups": ep.backups,
         "unsafe": ep.unsafe,
         "evaluations": ep.evaluations,
@@ -263,6 +286,7 @@ def summarise(out: Path, cfg: dict, names, seeds) -> dict:
             "replan_hz": replans / replan_wall if replan_wall > 0 else None,
             "backups": sum(r["backups"] for r in recs),
             "unsafe_replans": sum(r["unsafe"] for r in recs),
+            "restorations": sum(r.get("restorations", 0) for r in recs),
             "cold_replans": sum(r["cold_replans"] for r in recs),
             "replans": sum(r["replans"] for r in recs),
             "evaluations_per_replan": (
@@ -366,7 +390,8 @@ def add_episode_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gain-error", type=float, default=0.1, help="UVMS: thruster gain error (default 0.1)")
     p.add_argument("--drift", type=float, default=0.02, help="2D: drift per step (default 0.02)")
     for k in DEFAULTS["uvms"]:
-        p.add_argument("--" + k.replace("_", "-"), type=float if k == "margin" else int, default=None)
+        kind = float if k in ("margin", "warm_from") else int
+        p.add_argument("--" + k.replace("_", "-"), type=kind, default=None)
     p.add_argument("--realtime", action="store_true", help="delay each plan by its wall time")
     p.add_argument("--video", help="UVMS: write a GIF (or .mp4) of the executed episode here")
     p.add_argument("--plot", help="write a PNG of the true clearance over time here")
