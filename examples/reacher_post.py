@@ -6,7 +6,7 @@ solver's own distance sensors) and prints success, collisions and seconds per so
 ``--ignore-post`` solves MBD on the same task without the clearance entry, to show
 that the unconstrained plan goes through the post.
 
-    python examples/reacher_post.py --seeds 20 --samples 128 --steps 50
+    python examples/reacher_post.py --seeds 20 --samples 256 --steps 100 --ignore-post
 """
 
 from __future__ import annotations
@@ -42,13 +42,14 @@ def report(name: str, problem, res, recheck_model) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, default=20)
-    ap.add_argument("--samples", type=int, default=128)
-    ap.add_argument("--steps", type=int, default=50)
+    ap.add_argument("--first-seed", type=int, default=0, help="solve seeds first..first+N-1")
+    ap.add_argument("--samples", type=int, default=256)
+    ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--methods", default="eb-mbd,mbd", help="comma-separated: eb-mbd, mbd")
     ap.add_argument("--ignore-post", action="store_true", help="also solve MBD without the clearance entry")
     args = ap.parse_args()
     problem = robots.reacher_post()
-    seeds = range(args.seeds)
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
     budget = dict(num_samples=args.samples, num_steps=args.steps)
     methods = {"eb-mbd": ebmbd.EBMBD(**budget), "mbd": ebmbd.MBD(**budget)}
     for name in [m.strip() for m in args.methods.split(",") if m.strip()]:

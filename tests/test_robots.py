@@ -17,7 +17,7 @@ if importlib.util.find_spec("dm_control") is None:
 
 from ebmbd.envs import robots  # noqa: E402
 
-PAIRS = [("arm", "post"), ("hand", "post"), ("finger", "post")]
+PAIRS = robots.REACHER_PAIRS
 
 
 @pytest.fixture(scope="module")
@@ -86,3 +86,53 @@ def test_the_readme_robot_example_runs(capsys):
     res = ns["res"]
     assert capsys.readouterr().out.strip().endswith("(51, 2) (50, 2)")
     assert bool(res.feasible) == bool(float(res.margin) >= 0 and np.isfinite(float(res.cost)))
+
+
+# -- finger through the slot ------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def finger():
+    return robots.finger_gap(horizon=25)
+
+
+def _tip(model, qpos):
+    d = mujoco.MjData(model)
+    d.qpos[:] = qpos
+    mujoco.mj_kinematics(model, d)
+    return d.geom("fingertip").xpos[[0, 2]].copy()
+
+
+def test_the_wall_blocks_the_stretched_swing(finger):
+    """Raising the stretched finger from rest to horizontal sweeps the fingertip through the wall."""
+    m = finger.model
+    q0 = m.qpos0.copy()
+    assert geom_distances(m, q0[None], robots.FINGER_PAIRS).min() > 0  # x_0 is clear
+    path = np.tile(q0, (60, 1))
+    path[:, 0] = np.linspace(q0[0], 0.0, 60)  # proximal from hanging down to pointing at the wall
+    assert geom_distances(m, path, robots.FINGER_PAIRS).min() < 0
+    # stretched and horizontal, the finger lies in the slot with its tip beyond the wall
+    level = q0.copy()
+    level[:2] = 0.0
+    assert geom_distances(m, level[None], robots.FINGER_PAIRS).min() > 0
+    tip = _tip(m, level)
+    assert tip[0] > robots.FINGER_WALL[1] and robots.FINGER_SLOT[0] < tip[1] < robots.FINGER_SLOT[1]
+
+
+def test_finger_problem_layout(finger):
+    assert finger.decision_shape == (25, 2)
+    assert finger.num_constraints == 1 and finger.frame_skip == 4
+    assert "fingertip" in finger.sensor_names
+    assert robots.finger_gap(clearance=[]).num_constraints == 0
+
+
+def test_finger_solve_is_rechecked_by_mj_geomDistance(finger):
+    res = ebmbd.solve(finger, ebmbd.EBMBD(num_samples=32, num_steps=10), seed=0)
+    lo, hi = finger.model.actuator_ctrlrange.T
+    assert res.actions.shape == (25, 2) and np.all(res.actions >= lo) and np.all(res.actions <= hi)
+    assert res.states.shape == (26, finger.model.nq)
+    d = geom_distances(finger.model, res.states, robots.FINGER_PAIRS).min()
+    assert bool(res.feasible) == (d >= 0)
+    assert float(res.margin) <= 100 * min(d, 0.03) + 1e-3
+    reached = float(np.linalg.norm(_tip(finger.model, res.states[-1]) - np.asarray(robots.FINGER_TARGET)))
+    assert bool(res.success) == (reached < robots.FINGER_TOLERANCE and d >= 0)
