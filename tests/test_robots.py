@@ -88,12 +88,12 @@ def test_the_readme_robot_example_runs(capsys):
     assert bool(res.feasible) == bool(float(res.margin) >= 0 and np.isfinite(float(res.cost)))
 
 
-# -- finger through the slot ------------------------------------------------------------------
+# -- finger around the post ------------------------------------------------------------------
 
 
 @pytest.fixture(scope="module")
 def finger():
-    return robots.finger_gap(horizon=25)
+    return robots.finger_post(horizon=20)
 
 
 def _tip(model, qpos):
@@ -103,34 +103,33 @@ def _tip(model, qpos):
     return d.geom("fingertip").xpos[[0, 2]].copy()
 
 
-def test_the_wall_blocks_the_stretched_swing(finger):
-    """Raising the stretched finger from rest to horizontal sweeps the fingertip through the wall."""
+def test_the_post_blocks_the_direct_swing(finger):
+    """The straight joint-space path from rest to a pose on the target passes through the post."""
     m = finger.model
     q0 = m.qpos0.copy()
-    assert geom_distances(m, q0[None], robots.FINGER_PAIRS).min() > 0  # x_0 is clear
-    path = np.tile(q0, (60, 1))
-    path[:, 0] = np.linspace(q0[0], 0.0, 60)  # proximal from hanging down to pointing at the wall
-    assert geom_distances(m, path, robots.FINGER_PAIRS).min() < 0
-    # stretched and horizontal, the finger lies in the slot with its tip beyond the wall
-    level = q0.copy()
-    level[:2] = 0.0
-    assert geom_distances(m, level[None], robots.FINGER_PAIRS).min() > 0
-    tip = _tip(m, level)
-    assert tip[0] > robots.FINGER_WALL[1] and robots.FINGER_SLOT[0] < tip[1] < robots.FINGER_SLOT[1]
+    goal = q0.copy()
+    goal[:2] = [-1.0595, 0.366]  # one of the finger's two poses with the fingertip on the target
+    np.testing.assert_allclose(_tip(m, goal), robots.FINGER_TARGET, atol=1e-3)
+    assert geom_distances(m, np.stack([q0, goal]), robots.FINGER_PAIRS).min() > 0.04  # both ends clear
+    path = np.linspace(q0, goal, 60)
+    assert geom_distances(m, path, robots.FINGER_PAIRS).min() < -0.04
+    stretched = np.tile(q0, (60, 1))  # the stretched finger swinging up to the target's angle
+    stretched[:, 0] = np.linspace(q0[0], -0.9, 60)
+    assert geom_distances(m, stretched, robots.FINGER_PAIRS).min() < -0.04
 
 
 def test_finger_problem_layout(finger):
-    assert finger.decision_shape == (25, 2)
-    assert finger.num_constraints == 1 and finger.frame_skip == 4
+    assert finger.decision_shape == (20, 2)
+    assert finger.num_constraints == 1 and finger.frame_skip == 2
     assert "fingertip" in finger.sensor_names
-    assert robots.finger_gap(clearance=[]).num_constraints == 0
+    assert robots.finger_post(clearance=[]).num_constraints == 0
 
 
 def test_finger_solve_is_rechecked_by_mj_geomDistance(finger):
     res = ebmbd.solve(finger, ebmbd.EBMBD(num_samples=32, num_steps=10), seed=0)
     lo, hi = finger.model.actuator_ctrlrange.T
-    assert res.actions.shape == (25, 2) and np.all(res.actions >= lo) and np.all(res.actions <= hi)
-    assert res.states.shape == (26, finger.model.nq)
+    assert res.actions.shape == (20, 2) and np.all(res.actions >= lo) and np.all(res.actions <= hi)
+    assert res.states.shape == (21, finger.model.nq)
     d = geom_distances(finger.model, res.states, robots.FINGER_PAIRS).min()
     assert bool(res.feasible) == (d >= 0)
     assert float(res.margin) <= 100 * min(d, 0.03) + 1e-3

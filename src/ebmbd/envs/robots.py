@@ -11,13 +11,13 @@ whose ``extras`` report ``success`` (target reached and g >= 0),
   of the post, so the arm has to swing the long way round or fold past it. The
   model has contacts disabled: the post is a constraint, not a physical
   obstacle, and a plan that ignores it passes straight through.
-* :func:`finger_gap`: dm_control's planar two-link ``finger.xml``. A wall of two
-  boxes stands between the finger, hanging down at rest, and a target on the far
-  side; the only way through is a slot in the wall, above the height of the
-  finger's pivot. The finger (both links and the fingertip) must keep clear of
-  the wall: swinging the stretched finger up sweeps the fingertip through the
-  lower part of the wall, so it has to fold, rise, and thread the slot. The wall
-  has contacts disabled (a keep-out zone); the spinner keeps its contacts.
+* :func:`finger_post`: dm_control's planar two-link ``finger.xml``. The finger
+  hangs down at rest; the target lies to its right and up, almost at full reach,
+  and a post across the plane of motion stands on the fingertip's arc to it, low
+  enough that the fingertip cannot pass under it. The finger (both links and the
+  fingertip) must keep clear of the post, so it has to bend and lift the fingertip
+  over the post, then stretch again. The post has contacts disabled (a keep-out
+  zone); the spinner keeps its contacts.
 
 Each problem's ``info["pairs"]`` lists the geom pairs of its clearance entry, for
 an independent recheck with :func:`ebmbd.envs.mujoco_problem.geom_distances`.
@@ -123,40 +123,38 @@ def reacher_post(horizon: int = 50, frame_skip: int = 2, backend: str = "mujoco"
     )
 
 
-# -- finger through a gap in a wall ----------------------------------------------------------
-FINGER_TARGET = (0.11, 0.42)  # m, (x, z) in the finger's plane: 0.31 m from the pivot at (-0.2, 0.4)
-FINGER_WALL = (0.02, 0.06)  # x extent of the wall (m): 0.22-0.26 m to the right of the pivot
-FINGER_SLOT = (0.35, 0.49)  # z extent of the slot (m); the wall runs from the ground to z = 0.8
+# -- finger around a post -------------------------------------------------------------------
+FINGER_TARGET = (0.0, 0.15)  # m, (x, z) in the finger's plane: 0.32 m from the pivot at (-0.2, 0.4)
+FINGER_POST = (-0.091, 0.093, 0.025)  # x, z, radius (m): on the stretched fingertip's arc to the target
 FINGER_TOLERANCE = 0.02  # success: fingertip centre within 2 cm of the target
-FINGER_PAIRS = [(a, b) for a in ("proximal", "distal", "fingertip") for b in ("wall_low", "wall_high")]
+FINGER_PAIRS = [("proximal", "post"), ("distal", "post"), ("fingertip", "post")]
 
-# One entry: the wall's two boxes against the finger's three geoms, in cm, measured up to
-# 3 cm from the wall.
+# One entry: the post against the finger's three geoms, in cm, measured up to 3 cm.
 FINGER_OPTIONS = {
-    "clearance": [(["proximal", "distal", "fingertip"], ["wall_low", "wall_high"])],
+    "clearance": [(["proximal", "distal", "fingertip"], "post")],
     "constraint_scale": 100.0,
     "cutoff": 0.03,
 }
 
 
-def finger_spec(wall=FINGER_WALL, slot=FINGER_SLOT, target=FINGER_TARGET, top: float = 0.8) -> mujoco.MjSpec:
-    """dm_control's finger with a wall (boxes ``wall_low``, ``wall_high``) and a ``fingertip`` sensor.
+def finger_spec(post=FINGER_POST, target=FINGER_TARGET) -> mujoco.MjSpec:
+    """dm_control's finger with a ``post`` capsule across its plane and a ``fingertip`` sensor.
 
-    The wall spans x in ``wall``, the whole width of the scene in y, and z from the
-    ground to ``top`` except the ``slot``; the ``target`` site is moved to ``target``.
+    The post lies along y (across the finger's x-z plane of motion) at ``post`` = (x, z,
+    radius); the ``target`` site is moved to ``target`` = (x, z).
     """
     spec = mujoco.MjSpec.from_file(str(suite_xml("finger")))
-    cx, hx = 0.5 * (wall[0] + wall[1]), 0.5 * (wall[1] - wall[0])
-    for name, z0, z1 in (("wall_low", 0.0, slot[0]), ("wall_high", slot[1], top)):
-        spec.worldbody.add_geom(
-            name=name,
-            type=mujoco.mjtGeom.mjGEOM_BOX,
-            size=[hx, 0.1, 0.5 * (z1 - z0)],
-            pos=[cx, 0.0, 0.5 * (z0 + z1)],
-            rgba=[0.8, 0.2, 0.2, 0.6],
-            contype=0,
-            conaffinity=0,
-        )
+    x, z, r = post
+    spec.worldbody.add_geom(
+        name="post",
+        type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+        size=[r, 0.1, 0],
+        pos=[x, 0.0, z],
+        quat=[0.5**0.5, 0.5**0.5, 0.0, 0.0],  # the capsule's axis from z to y
+        rgba=[0.8, 0.2, 0.2, 1],
+        contype=0,
+        conaffinity=0,
+    )
     spec.site("target").pos = [target[0], 0.0, target[1]]
     spec.site("target").size = [FINGER_TOLERANCE, 0, 0]
     spec.add_sensor(
@@ -168,36 +166,38 @@ def finger_spec(wall=FINGER_WALL, slot=FINGER_SLOT, target=FINGER_TARGET, top: f
     return spec
 
 
-def finger_gap(horizon: int = 50, frame_skip: int = 4, backend: str = "mujoco", **options) -> MujocoProblem:
-    """Put the fingertip on ``FINGER_TARGET``, beyond the wall, through its slot.
+def finger_post(horizon: int = 40, frame_skip: int = 2, backend: str = "mujoco", **options) -> MujocoProblem:
+    """Put the fingertip on ``FINGER_TARGET`` without touching the post on the way.
 
-    J = Σ_t (0.1‖p_t - r‖² + 0.001‖u_t‖²) + 50‖p_H - r‖², p the centre of the
+    J = Σ_t (0.3‖p_t - r‖² + 0.001‖u_t‖²) + 50‖p_H - r‖², p the centre of the
     ``fingertip`` geom in the (x, z) plane, in m and (normalised) ctrl; x_0 the model's
     rest pose (the finger hanging down, the spinner at 0); each control is held for
-    ``frame_skip`` physics steps of 0.01 s (H = 50: 2 s). Constraint (``FINGER_OPTIONS``):
-    one entry, the distance between the wall's two boxes and the finger's three geoms
-    (``proximal``, ``distal``, ``fingertip``) in cm. Success: ‖p_H - r‖ <
-    ``FINGER_TOLERANCE`` and g >= 0. ``options`` go to :class:`MujocoProblem` and override
-    ``FINGER_OPTIONS`` (``clearance=[]`` drops the wall from the constraints).
+    ``frame_skip`` physics steps of 0.01 s (H = 40: 0.8 s; the finger swings 90 degrees
+    in 0.2 s at full torque). Constraint (``FINGER_OPTIONS``): one entry, the distance
+    between the post and the finger's three geoms (``proximal``, ``distal``,
+    ``fingertip``) in cm. Success: ‖p_H - r‖ < ``FINGER_TOLERANCE`` and g >= 0.
+    ``options`` go to :class:`MujocoProblem` and override ``FINGER_OPTIONS``
+    (``clearance=[]`` drops the post from the constraints).
     """
     target = jnp.asarray(FINGER_TARGET, jnp.float32)
+    xz = jnp.array([0, 2])
 
     def dist2(s):
-        return jnp.sum((s["fingertip"][jnp.array([0, 2])] - target) ** 2)
+        return jnp.sum((s["fingertip"][xz] - target) ** 2)
 
     def extras(s, qpos, u):
-        d = jnp.linalg.norm(s["fingertip"][-1, jnp.array([0, 2])] - target)
+        d = jnp.linalg.norm(s["fingertip"][-1, xz] - target)
         return {"final_distance": d, "tip": s["fingertip"], "success": d < FINGER_TOLERANCE}
 
     return MujocoProblem(
         finger_spec(),
         horizon=horizon,
         frame_skip=frame_skip,
-        stage_cost=lambda s, u: 0.1 * dist2(s) + 0.001 * jnp.sum(u**2),
+        stage_cost=lambda s, u: 0.3 * dist2(s) + 0.001 * jnp.sum(u**2),
         terminal_cost=lambda s: 50.0 * dist2(s),
         backend=backend,
         extras=extras,
-        name="finger_gap",
+        name="finger_post",
         info={"pairs": FINGER_PAIRS},
         **{**FINGER_OPTIONS, **options},
     )
@@ -206,7 +206,7 @@ def finger_gap(horizon: int = 50, frame_skip: int = 4, backend: str = "mujoco", 
 __all__ = [
     "reacher_post",
     "reacher_spec",
-    "finger_gap",
+    "finger_post",
     "finger_spec",
     "suite_xml",
     "EXTRA_HINT",

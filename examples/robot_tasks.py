@@ -1,12 +1,15 @@
-"""dm_control's reacher must reach around a post: EB-MBD against MBD, with every plan rechecked.
+"""dm_control's models with an added obstacle: EB-MBD against MBD, with every plan rechecked.
 
-Needs ``pip install "ebmbd[robots]"``. For each method it solves seeds 0..N-1, then
+Needs ``pip install "ebmbd[robots]"``. ``--task`` picks the task of ``ebmbd.envs.robots``:
+``reacher_post`` (the reacher must reach around a post) or ``finger_post`` (the finger
+must thread a slot in a wall). For each method it solves seeds first..first+N-1, then
 rechecks the returned qpos with ``mujoco.mj_geomDistance`` (independently of the
 solver's own distance sensors) and prints success, collisions and seconds per solve.
-``--ignore-post`` solves MBD on the same task without the clearance entry, to show
-that the unconstrained plan goes through the post.
+``--ignore-obstacle`` also solves MBD on the same task without the clearance entry, to
+show that the unconstrained plan goes through the obstacle.
 
-    python examples/reacher_post.py --seeds 20 --samples 256 --steps 100 --ignore-post
+    python examples/robot_tasks.py --task reacher_post --seeds 20 --samples 256 --steps 100 --ignore-obstacle
+    python examples/robot_tasks.py --task finger_post --seeds 20 --samples 256 --steps 100 --ignore-obstacle
 """
 
 from __future__ import annotations
@@ -20,15 +23,17 @@ import ebmbd
 from ebmbd.envs import robots
 from ebmbd.envs.mujoco_problem import geom_distances
 
-PAIRS = [("arm", "post"), ("hand", "post"), ("finger", "post")]
+TASKS = {"reacher_post": robots.reacher_post, "finger_post": robots.finger_post}
 
 
-def report(name: str, problem, res, recheck_model) -> dict:
-    d = np.array([geom_distances(recheck_model, s, PAIRS).min() for s in np.asarray(res.states)])
+def report(name: str, res, recheck_model, pairs) -> dict:
+    d = np.array([geom_distances(recheck_model, s, pairs).min() for s in np.asarray(res.states)])
     row = {
         "method": name,
         "seeds": len(d),
-        "success_pct": 100.0 * float(np.mean(res.success)),
+        # reached and collision-free (for a problem without the clearance entry, res.success
+        # only says reached)
+        "success_pct": 100.0 * float(np.mean(np.asarray(res.success) & (d >= 0))),
         "collisions": int(np.sum(d < 0)),
         "min_distance_m": float(d.min()),
         "mean_final_distance_m": float(np.mean(res.extras["final_distance"])),
@@ -41,26 +46,31 @@ def report(name: str, problem, res, recheck_model) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--task", choices=sorted(TASKS), default="reacher_post")
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--first-seed", type=int, default=0, help="solve seeds first..first+N-1")
     ap.add_argument("--samples", type=int, default=256)
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--methods", default="eb-mbd,mbd", help="comma-separated: eb-mbd, mbd")
-    ap.add_argument("--ignore-post", action="store_true", help="also solve MBD without the clearance entry")
+    ap.add_argument(
+        "--ignore-obstacle", action="store_true", help="also solve MBD without the clearance entry"
+    )
     args = ap.parse_args()
-    problem = robots.reacher_post()
+    make = TASKS[args.task]
+    problem = make()
+    pairs = problem.info["pairs"]
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     budget = dict(num_samples=args.samples, num_steps=args.steps)
     methods = {"eb-mbd": ebmbd.EBMBD(**budget), "mbd": ebmbd.MBD(**budget)}
     for name in [m.strip() for m in args.methods.split(",") if m.strip()]:
         t0 = time.perf_counter()
         res = ebmbd.solve_batch(problem, methods[name], seeds=seeds)
-        report(name, problem, res, problem.model)
+        report(name, res, problem.model, pairs)
         print(f"  wall {time.perf_counter() - t0:.0f} s", flush=True)
-    if args.ignore_post:
-        free = robots.reacher_post(clearance=[])
+    if args.ignore_obstacle:
+        free = make(clearance=[])
         res = ebmbd.solve_batch(free, methods["mbd"], seeds=seeds)
-        report("mbd, post ignored", free, res, problem.model)
+        report("mbd, obstacle ignored", res, problem.model, pairs)
 
 
 if __name__ == "__main__":
