@@ -26,8 +26,15 @@ from ebmbd.envs.mujoco_problem import geom_distances
 TASKS = {"reacher_post": robots.reacher_post, "finger_post": robots.finger_post}
 
 
-def report(name: str, res, recheck_model, pairs) -> dict:
+def report(name: str, res, recheck_model, pairs, per_seed: bool = False) -> dict:
     d = np.array([geom_distances(recheck_model, s, pairs).min() for s in np.asarray(res.states)])
+    if per_seed:
+        for i, seed in enumerate(np.atleast_1d(np.asarray(res.seed))):
+            print(
+                f"  seed {seed}: success {bool(res.success[i])}, solver feasible {bool(res.feasible[i])}, "
+                f"margin {float(res.margin[i]):.3f}, mj_geomDistance min {d[i]:.4f} m, "
+                f"final distance {float(res.extras['final_distance'][i]):.3f} m"
+            )
     row = {
         "method": name,
         "seeds": len(d),
@@ -55,6 +62,7 @@ def main() -> None:
     ap.add_argument(
         "--ignore-obstacle", action="store_true", help="also solve MBD without the clearance entry"
     )
+    ap.add_argument("--per-seed", action="store_true", help="also print one line per seed")
     args = ap.parse_args()
     make = TASKS[args.task]
     problem = make()
@@ -65,12 +73,12 @@ def main() -> None:
     for name in [m.strip() for m in args.methods.split(",") if m.strip()]:
         t0 = time.perf_counter()
         res = ebmbd.solve_batch(problem, methods[name], seeds=seeds)
-        report(name, res, problem.model, pairs)
+        report(name, res, problem.model, pairs, args.per_seed)
         print(f"  wall {time.perf_counter() - t0:.0f} s", flush=True)
     if args.ignore_obstacle:
         free = make(clearance=[])
         res = ebmbd.solve_batch(free, methods["mbd"], seeds=seeds)
-        report("mbd, obstacle ignored", res, problem.model, pairs)
+        report("mbd, obstacle ignored", res, problem.model, pairs, args.per_seed)
 
 
 if __name__ == "__main__":
