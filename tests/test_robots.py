@@ -17,7 +17,7 @@ if importlib.util.find_spec("dm_control") is None:
 
 from ebmbd.envs import robots  # noqa: E402
 
-PAIRS = [("arm", "post"), ("hand", "post"), ("finger", "post")]
+PAIRS = robots.REACHER_PAIRS
 
 
 @pytest.fixture(scope="module")
@@ -86,3 +86,52 @@ def test_the_readme_robot_example_runs(capsys):
     res = ns["res"]
     assert capsys.readouterr().out.strip().endswith("(51, 2) (50, 2)")
     assert bool(res.feasible) == bool(float(res.margin) >= 0 and np.isfinite(float(res.cost)))
+
+
+# -- finger around the post ------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def finger():
+    return robots.finger_post(horizon=20)
+
+
+def _tip(model, qpos):
+    d = mujoco.MjData(model)
+    d.qpos[:] = qpos
+    mujoco.mj_kinematics(model, d)
+    return d.geom("fingertip").xpos[[0, 2]].copy()
+
+
+def test_the_post_blocks_the_direct_swing(finger):
+    """The straight joint-space path from rest to a pose on the target passes through the post."""
+    m = finger.model
+    q0 = m.qpos0.copy()
+    goal = q0.copy()
+    goal[:2] = [-1.0595, 0.366]  # one of the finger's two poses with the fingertip on the target
+    np.testing.assert_allclose(_tip(m, goal), robots.FINGER_TARGET, atol=1e-3)
+    assert geom_distances(m, np.stack([q0, goal]), robots.FINGER_PAIRS).min() > 0.04  # both ends clear
+    path = np.linspace(q0, goal, 60)
+    assert geom_distances(m, path, robots.FINGER_PAIRS).min() < -0.04
+    stretched = np.tile(q0, (60, 1))  # the stretched finger swinging up to the target's angle
+    stretched[:, 0] = np.linspace(q0[0], -0.9, 60)
+    assert geom_distances(m, stretched, robots.FINGER_PAIRS).min() < -0.04
+
+
+def test_finger_problem_layout(finger):
+    assert finger.decision_shape == (20, 2)
+    assert finger.num_constraints == 1 and finger.frame_skip == 2
+    assert "fingertip" in finger.sensor_names
+    assert robots.finger_post(clearance=[]).num_constraints == 0
+
+
+def test_finger_solve_is_rechecked_by_mj_geomDistance(finger):
+    res = ebmbd.solve(finger, ebmbd.EBMBD(num_samples=32, num_steps=10), seed=0)
+    lo, hi = finger.model.actuator_ctrlrange.T
+    assert res.actions.shape == (20, 2) and np.all(res.actions >= lo) and np.all(res.actions <= hi)
+    assert res.states.shape == (21, finger.model.nq)
+    d = geom_distances(finger.model, res.states, robots.FINGER_PAIRS).min()
+    assert bool(res.feasible) == (d >= 0)
+    assert float(res.margin) <= 100 * min(d, 0.03) + 1e-3
+    reached = float(np.linalg.norm(_tip(finger.model, res.states[-1]) - np.asarray(robots.FINGER_TARGET)))
+    assert bool(res.success) == (reached < robots.FINGER_TOLERANCE and d >= 0)

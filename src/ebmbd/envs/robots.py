@@ -11,6 +11,16 @@ whose ``extras`` report ``success`` (target reached and g >= 0),
   of the post, so the arm has to swing the long way round or fold past it. The
   model has contacts disabled: the post is a constraint, not a physical
   obstacle, and a plan that ignores it passes straight through.
+* :func:`finger_post`: dm_control's planar two-link ``finger.xml``. The finger
+  hangs down at rest; the target lies to its right and up, almost at full reach,
+  and a post across the plane of motion stands on the fingertip's arc to it, low
+  enough that the fingertip cannot pass under it. The finger (both links and the
+  fingertip) must keep clear of the post, so it has to bend and lift the fingertip
+  over the post, then stretch again. The post has contacts disabled (a keep-out
+  zone); the spinner keeps its contacts.
+
+Each problem's ``info["pairs"]`` lists the geom pairs of its clearance entry, for
+an independent recheck with :func:`ebmbd.envs.mujoco_problem.geom_distances`.
 """
 
 from __future__ import annotations
@@ -41,6 +51,7 @@ def suite_xml(name: str) -> Path:
 REACHER_TARGET = (-0.167, 0.03)  # m, in the arm plane: 0.17 m from the shoulder at 170 degrees
 REACHER_POST = (0.041, 0.155, 0.025)  # x, y, radius (m): 0.16 m from the shoulder at 75 degrees
 REACHER_TOLERANCE = 0.02  # success: fingertip centre within 2 cm of the target
+REACHER_PAIRS = [("arm", "post"), ("hand", "post"), ("finger", "post")]
 
 
 # One entry: the post against the arm's three geoms. Distances in cm (constraint_scale), and
@@ -107,8 +118,100 @@ def reacher_post(horizon: int = 50, frame_skip: int = 2, backend: str = "mujoco"
         backend=backend,
         extras=extras,
         name="reacher_post",
+        info={"pairs": REACHER_PAIRS},
         **{**REACHER_OPTIONS, **options},
     )
 
 
-__all__ = ["reacher_post", "reacher_spec", "suite_xml", "EXTRA_HINT", "REACHER_OPTIONS"]
+# -- finger around a post -------------------------------------------------------------------
+FINGER_TARGET = (0.0, 0.15)  # m, (x, z) in the finger's plane: 0.32 m from the pivot at (-0.2, 0.4)
+FINGER_POST = (-0.091, 0.093, 0.025)  # x, z, radius (m): on the stretched fingertip's arc to the target
+FINGER_TOLERANCE = 0.02  # success: fingertip centre within 2 cm of the target
+FINGER_PAIRS = [("proximal", "post"), ("distal", "post"), ("fingertip", "post")]
+
+# One entry: the post against the finger's three geoms, in cm, measured up to 3 cm.
+FINGER_OPTIONS = {
+    "clearance": [(["proximal", "distal", "fingertip"], "post")],
+    "constraint_scale": 100.0,
+    "cutoff": 0.03,
+}
+
+
+def finger_spec(post=FINGER_POST, target=FINGER_TARGET) -> mujoco.MjSpec:
+    """dm_control's finger with a ``post`` capsule across its plane and a ``fingertip`` sensor.
+
+    The post lies along y (across the finger's x-z plane of motion) at ``post`` = (x, z,
+    radius); the ``target`` site is moved to ``target`` = (x, z).
+    """
+    spec = mujoco.MjSpec.from_file(str(suite_xml("finger")))
+    x, z, r = post
+    spec.worldbody.add_geom(
+        name="post",
+        type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+        size=[r, 0.1, 0],
+        pos=[x, 0.0, z],
+        quat=[0.5**0.5, 0.5**0.5, 0.0, 0.0],  # the capsule's axis from z to y
+        rgba=[0.8, 0.2, 0.2, 1],
+        contype=0,
+        conaffinity=0,
+    )
+    spec.site("target").pos = [target[0], 0.0, target[1]]
+    spec.site("target").size = [FINGER_TOLERANCE, 0, 0]
+    spec.add_sensor(
+        name="fingertip",
+        type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
+        objtype=mujoco.mjtObj.mjOBJ_GEOM,
+        objname="fingertip",
+    )
+    return spec
+
+
+def finger_post(horizon: int = 40, frame_skip: int = 2, backend: str = "mujoco", **options) -> MujocoProblem:
+    """Put the fingertip on ``FINGER_TARGET`` without touching the post on the way.
+
+    J = Σ_t (0.3‖p_t - r‖² + 0.001‖u_t‖²) + 50‖p_H - r‖², p the centre of the
+    ``fingertip`` geom in the (x, z) plane, in m and (normalised) ctrl; x_0 the model's
+    rest pose (the finger hanging down, the spinner at 0); each control is held for
+    ``frame_skip`` physics steps of 0.01 s (H = 40: 0.8 s; the finger swings 90 degrees
+    in 0.2 s at full torque). Constraint (``FINGER_OPTIONS``): one entry, the distance
+    between the post and the finger's three geoms (``proximal``, ``distal``,
+    ``fingertip``) in cm. Success: ‖p_H - r‖ < ``FINGER_TOLERANCE`` and g >= 0.
+    ``options`` go to :class:`MujocoProblem` and override ``FINGER_OPTIONS``
+    (``clearance=[]`` drops the post from the constraints).
+    """
+    target = jnp.asarray(FINGER_TARGET, jnp.float32)
+    xz = jnp.array([0, 2])
+
+    def dist2(s):
+        return jnp.sum((s["fingertip"][xz] - target) ** 2)
+
+    def extras(s, qpos, u):
+        d = jnp.linalg.norm(s["fingertip"][-1, xz] - target)
+        return {"final_distance": d, "tip": s["fingertip"], "success": d < FINGER_TOLERANCE}
+
+    return MujocoProblem(
+        finger_spec(),
+        horizon=horizon,
+        frame_skip=frame_skip,
+        stage_cost=lambda s, u: 0.3 * dist2(s) + 0.001 * jnp.sum(u**2),
+        terminal_cost=lambda s: 50.0 * dist2(s),
+        backend=backend,
+        extras=extras,
+        name="finger_post",
+        info={"pairs": FINGER_PAIRS},
+        **{**FINGER_OPTIONS, **options},
+    )
+
+
+__all__ = [
+    "reacher_post",
+    "reacher_spec",
+    "finger_post",
+    "finger_spec",
+    "suite_xml",
+    "EXTRA_HINT",
+    "REACHER_OPTIONS",
+    "REACHER_PAIRS",
+    "FINGER_OPTIONS",
+    "FINGER_PAIRS",
+]
