@@ -4,8 +4,8 @@ Prints, for the native backend:
 * raw ``mujoco.rollout`` steps/s (bare calls on the backend's persistent thread pool,
   ``num_samples`` rollouts of ``horizon + 1`` steps, sensors only, repeated ``num_steps`` times);
 * the solver's steps/s for one EB-MBD solve at the same budget (same number of
-  simulated steps: ``num_samples x num_steps x (horizon + 1)``), with the dead skipped
-  (``UVMSProblem.evaluate_live``, the default) and with every sample simulated in full;
+  simulated steps: ``num_samples x num_steps x (horizon + 1)``), and the same solve with
+  the dead skipped (``UVMSProblem(skip_dead=True)``, rollouts in segments);
 * their ratio, solver time / raw rollout time (1.0 means no overhead), each the best of
   ``--repeats`` alternating runs (solves with seeds 1, 2, ...);
 * one batch evaluation split into raw rollout, the rollout through
@@ -136,17 +136,17 @@ def main() -> None:
     # Raw rollouts and solves alternate, and each figure is the best of --repeats runs, so a
     # busy moment of the machine inflates neither side of the ratio alone.
     first = ebmbd.solve(problem, method, seed=0)  # compiles once, then runs
-    full = dataclasses.replace(problem, skip_dead=False)  # every sample to the horizon
-    ebmbd.solve(full, method, seed=0)
-    raw_runs, solve_runs, full_runs, success = [], [], [], []
-    simulated = count_simulated_steps(problem)
+    live = dataclasses.replace(problem, skip_dead=True)  # stops simulating the dead
+    ebmbd.solve(live, method, seed=0)
+    raw_runs, solve_runs, live_runs, success = [], [], [], []
+    simulated = count_simulated_steps(live)
     for r in range(a.repeats):
         raw_runs.append(raw_rollouts(problem, a.samples, a.steps))
-        res = ebmbd.solve(problem, method, seed=1 + r)
-        solve_runs.append(float(res.runtime_s))
-        full_runs.append(float(ebmbd.solve(full, method, seed=1 + r).runtime_s))
+        solve_runs.append(float(ebmbd.solve(problem, method, seed=1 + r).runtime_s))
+        res = ebmbd.solve(live, method, seed=1 + r)
+        live_runs.append(float(res.runtime_s))
         success.append(bool(res.success))
-    raw_s, solve_s, full_s = min(raw_runs), min(solve_runs), min(full_runs)
+    raw_s, solve_s, live_s = min(raw_runs), min(solve_runs), min(live_runs)
     samples = a.samples * a.steps  # rollouts of horizon + 1 steps
     print(
         f"raw mujoco.rollout : {raw_s:7.2f} s  {steps / raw_s / 1e6:.3f} M steps/s, "
@@ -157,13 +157,13 @@ def main() -> None:
         f"{samples / solve_s:.0f} samples/s"
         f" (best of {a.repeats}; compile {first.compile_s:.1f} s, once)"
     )
-    print(
-        f"solve, no skipping : {full_s:7.2f} s  (every sample simulated to the horizon, best of {a.repeats})"
-    )
-    print(f"ratio solve / raw  : {solve_s / raw_s:.2f}   (no skipping: {full_s / raw_s:.2f})")
-    print(f"successes of the timed solves: {sum(success)} of {len(success)}")
+    print(f"solve, skip_dead   : {live_s:7.2f} s  (the dead not simulated, best of {a.repeats})")
+    print(f"ratio solve / raw  : {solve_s / raw_s:.2f}   (skip_dead: {live_s / raw_s:.2f})")
     share = sum(simulated) / (a.repeats * steps)
-    print(f"steps simulated with skipping: {100 * share:.1f} % of every sample's full rollout")
+    print(
+        f"skip_dead simulated {100 * share:.1f} % of every sample's full rollout; "
+        f"successes of its timed solves: {sum(success)} of {len(success)}"
+    )
     breakdown(problem, a.samples)
 
     if a.mjx:

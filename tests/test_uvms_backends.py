@@ -204,7 +204,7 @@ def test_segments_continue_one_rollout_bit_for_bit(native):
 def test_skipping_the_dead_changes_no_result_and_simulates_less():
     import dataclasses
 
-    problem = uvms.problem(horizon=40)
+    problem = dataclasses.replace(uvms.problem(horizon=40), skip_dead=True)
     method = dataclasses.replace(uvms.methods()["eb-mbd"], num_samples=32, num_steps=10)
     simulated = []
     segment = problem.backend.segment_numpy
@@ -234,9 +234,14 @@ def test_skipping_the_dead_changes_no_result_and_simulates_less():
 
 
 def test_live_evaluation_of_alive_samples_equals_the_full_one(native):
+    import dataclasses
+
     y = _decisions(64, STEPS_1S, seed=5) * 1.5
     full = jax.jit(native.evaluate)(y)
-    live = jax.jit(lambda v: native.evaluate_live(v, jnp.asarray(-0.02)))(y)
+    skipping = dataclasses.replace(native, skip_dead=True)
+    live = jax.jit(lambda v: skipping.evaluate_live(v, jnp.asarray(-0.02)))(y)
+    off = jax.jit(lambda v: native.evaluate_live(v, jnp.asarray(-0.02)))(y)  # skip_dead=False: evaluate
+    np.testing.assert_array_equal(np.asarray(off.cost), np.asarray(full.cost))
     alive = np.asarray(jnp.min(full.constraints, -1) > -0.02)
     assert 0 < alive.sum() < 64
     np.testing.assert_allclose(np.asarray(live.cost)[alive], np.asarray(full.cost)[alive], rtol=1e-6)

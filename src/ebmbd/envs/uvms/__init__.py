@@ -152,9 +152,10 @@ class UVMSProblem:
 
     Implements the solver's problem protocol: ``decision_shape`` (H, 11),
     ``evaluate(decisions (N, H, 11)) -> Evaluation(cost (N,), constraints (N, 4))``
-    and ``outputs(decision (H, 11))``, and ``evaluate_live``, which stops simulating
-    samples that are dead for good (``segments``: the rollout's pieces; ``skip_dead=False``
-    simulates every sample in full).
+    and ``outputs(decision (H, 11))``, and ``evaluate_live``, which with ``skip_dead=True``
+    stops simulating samples that are dead for good (``segments``: the rollout's pieces).
+    Off by default: on this task samples die late in their rollouts, and the segments cost
+    more than the steps they save (``benchmarks/uvms_rollout.py``, ``docs/speed.md``).
     """
 
     backend: object
@@ -167,7 +168,7 @@ class UVMSProblem:
     name: str = "uvms"
     info: dict = field(default_factory=dict)
     segments: int = 10
-    skip_dead: bool = True
+    skip_dead: bool = False
 
     @property
     def decision_shape(self) -> tuple[int, int]:
@@ -205,7 +206,7 @@ class UVMSProblem:
         bit, and g to float32 rounding (XLA compiles the clearance for segment-shaped arrays).
         """
         segment = getattr(self.backend, "segment", None)
-        if segment is None or not self.skip_dead:  # MJX: one batched rollout, nothing to skip
+        if segment is None or not self.skip_dead:  # off, or MJX: one batched rollout
             return self.evaluate(decisions)
         u = self.actions(decisions)
         lead, h = u.shape[:-2], u.shape[-2]
