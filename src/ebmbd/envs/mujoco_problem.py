@@ -13,12 +13,14 @@ touch. The constraint entries g_k are computed by MuJoCo itself:
   distances with the other sensor readings and no SDF is written by hand. A
   side of an entry may also be a list of names: the entry is then the minimum
   over every pair.
-* **Cutoff.** A distance sensor reports min(distance, cutoff): beyond the
-  cutoff MuJoCo stops measuring. The default cutoff is ``model.stat.extent``
+* **Cutoff.** A distance sensor reports the distance clipped to [-cutoff, cutoff]:
+  beyond the cutoff MuJoCo stops measuring, and a penetration deeper than the
+  cutoff also reads -cutoff. The default cutoff is ``model.stat.extent``
   (the size of the whole model), so distances are in practice never capped;
   a smaller one is cheaper (MuJoCo skips pairs whose bounding spheres are
   farther apart than the cutoff) and is harmless as long as it exceeds the
-  barrier's largest relaxation c_max.
+  barrier's largest relaxation c_max (the barrier then cannot tell how deep a
+  sample goes past -cutoff).
 * **Geom types.** MuJoCo measures every pair of sphere, capsule, ellipsoid,
   cylinder, box and mesh geoms, and any of these against a plane. It cannot
   measure a plane against a plane (no collision function: the sensor would
