@@ -47,6 +47,69 @@ def suite_xml(name: str) -> Path:
     return path
 
 
+# -- shared by the tasks -----------------------------------------------------------------------
+def _add_post(spec: mujoco.MjSpec, pos, radius: float, quat=(1.0, 0.0, 0.0, 0.0)) -> None:
+    """A red ``post`` capsule (half length 0.1 m) in the world, outside MuJoCo's contacts."""
+    spec.worldbody.add_geom(
+        name="post",
+        type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+        size=[radius, 0.1, 0],
+        pos=list(pos),
+        quat=list(quat),
+        rgba=[0.8, 0.2, 0.2, 1],
+        contype=0,
+        conaffinity=0,
+    )
+
+
+def _add_position_sensor(spec: mujoco.MjSpec, name: str, geom: str) -> None:
+    """A ``framepos`` sensor ``name`` on the centre of ``geom``."""
+    spec.add_sensor(
+        name=name, type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_GEOM, objname=geom
+    )
+
+
+def _reach_problem(
+    spec,
+    *,
+    sensor,
+    plane,
+    target,
+    tolerance,
+    stage_weight,
+    horizon,
+    frame_skip,
+    backend,
+    name,
+    pairs,
+    options,
+) -> MujocoProblem:
+    """J = Σ_t (w‖p_t - r‖² + 0.001‖u_t‖²) + 50‖p_H - r‖², p = ``sensor`` on the ``plane`` axes;
+    success: ‖p_H - r‖ < ``tolerance`` (and g >= 0, which ``MujocoProblem`` adds)."""
+    r = jnp.asarray(target, jnp.float32)
+    axes = jnp.array(plane)
+
+    def dist2(s):
+        return jnp.sum((s[sensor][axes] - r) ** 2)
+
+    def extras(s, qpos, u):
+        d = jnp.linalg.norm(s[sensor][-1, axes] - r)
+        return {"final_distance": d, "tip": s[sensor], "success": d < tolerance}
+
+    return MujocoProblem(
+        spec,
+        horizon=horizon,
+        frame_skip=frame_skip,
+        stage_cost=lambda s, u: stage_weight * dist2(s) + 0.001 * jnp.sum(u**2),
+        terminal_cost=lambda s: 50.0 * dist2(s),
+        backend=backend,
+        extras=extras,
+        name=name,
+        info={"pairs": pairs},
+        **options,
+    )
+
+
 # -- reacher around a post -------------------------------------------------------------------
 REACHER_TARGET = (-0.167, 0.03)  # m, in the arm plane: 0.17 m from the shoulder at 170 degrees
 REACHER_POST = (0.041, 0.155, 0.025)  # x, y, radius (m): 0.16 m from the shoulder at 75 degrees
@@ -67,23 +130,10 @@ def reacher_spec(post=REACHER_POST, target=REACHER_TARGET) -> mujoco.MjSpec:
     """dm_control's reacher with a ``post`` capsule and the ``target`` geom moved; a ``tip`` sensor added."""
     spec = mujoco.MjSpec.from_file(str(suite_xml("reacher")))
     x, y, r = post
-    spec.worldbody.add_geom(
-        name="post",
-        type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-        size=[r, 0.1, 0],
-        pos=[x, y, 0.01],
-        rgba=[0.8, 0.2, 0.2, 1],
-        contype=0,
-        conaffinity=0,
-    )
+    _add_post(spec, [x, y, 0.01], r)
     spec.geom("target").pos = [target[0], target[1], 0.01]
     spec.geom("target").size = [REACHER_TOLERANCE, 0, 0]
-    spec.add_sensor(
-        name="tip",
-        type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
-        objtype=mujoco.mjtObj.mjOBJ_GEOM,
-        objname="finger",
-    )
+    _add_position_sensor(spec, "tip", "finger")
     return spec
 
 
@@ -100,26 +150,19 @@ def reacher_post(horizon: int = 50, frame_skip: int = 2, backend: str = "mujoco"
     The terminal term dominates, so the long way round (free, about 190 degrees)
     costs less than stopping at the post on the short way.
     """
-    target = jnp.asarray(REACHER_TARGET, jnp.float32)
-
-    def dist2(s):
-        return jnp.sum((s["tip"][:2] - target) ** 2)
-
-    def extras(s, qpos, u):
-        d = jnp.linalg.norm(s["tip"][-1, :2] - target)
-        return {"final_distance": d, "tip": s["tip"], "success": d < REACHER_TOLERANCE}
-
-    return MujocoProblem(
+    return _reach_problem(
         reacher_spec(),
+        sensor="tip",
+        plane=(0, 1),
+        target=REACHER_TARGET,
+        tolerance=REACHER_TOLERANCE,
+        stage_weight=0.1,
         horizon=horizon,
         frame_skip=frame_skip,
-        stage_cost=lambda s, u: 0.1 * dist2(s) + 0.001 * jnp.sum(u**2),
-        terminal_cost=lambda s: 50.0 * dist2(s),
         backend=backend,
-        extras=extras,
         name="reacher_post",
-        info={"pairs": REACHER_PAIRS},
-        **{**REACHER_OPTIONS, **options},
+        pairs=REACHER_PAIRS,
+        options={**REACHER_OPTIONS, **options},
     )
 
 
@@ -145,24 +188,10 @@ def finger_spec(post=FINGER_POST, target=FINGER_TARGET) -> mujoco.MjSpec:
     """
     spec = mujoco.MjSpec.from_file(str(suite_xml("finger")))
     x, z, r = post
-    spec.worldbody.add_geom(
-        name="post",
-        type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-        size=[r, 0.1, 0],
-        pos=[x, 0.0, z],
-        quat=[0.5**0.5, 0.5**0.5, 0.0, 0.0],  # the capsule's axis from z to y
-        rgba=[0.8, 0.2, 0.2, 1],
-        contype=0,
-        conaffinity=0,
-    )
+    _add_post(spec, [x, 0.0, z], r, quat=[0.5**0.5, 0.5**0.5, 0.0, 0.0])  # the capsule's axis from z to y
     spec.site("target").pos = [target[0], 0.0, target[1]]
     spec.site("target").size = [FINGER_TOLERANCE, 0, 0]
-    spec.add_sensor(
-        name="fingertip",
-        type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
-        objtype=mujoco.mjtObj.mjOBJ_GEOM,
-        objname="fingertip",
-    )
+    _add_position_sensor(spec, "fingertip", "fingertip")
     return spec
 
 
@@ -179,27 +208,19 @@ def finger_post(horizon: int = 40, frame_skip: int = 2, backend: str = "mujoco",
     ``options`` go to :class:`MujocoProblem` and override ``FINGER_OPTIONS``
     (``clearance=[]`` drops the post from the constraints).
     """
-    target = jnp.asarray(FINGER_TARGET, jnp.float32)
-    xz = jnp.array([0, 2])
-
-    def dist2(s):
-        return jnp.sum((s["fingertip"][xz] - target) ** 2)
-
-    def extras(s, qpos, u):
-        d = jnp.linalg.norm(s["fingertip"][-1, xz] - target)
-        return {"final_distance": d, "tip": s["fingertip"], "success": d < FINGER_TOLERANCE}
-
-    return MujocoProblem(
+    return _reach_problem(
         finger_spec(),
+        sensor="fingertip",
+        plane=(0, 2),
+        target=FINGER_TARGET,
+        tolerance=FINGER_TOLERANCE,
+        stage_weight=0.3,
         horizon=horizon,
         frame_skip=frame_skip,
-        stage_cost=lambda s, u: 0.3 * dist2(s) + 0.001 * jnp.sum(u**2),
-        terminal_cost=lambda s: 50.0 * dist2(s),
         backend=backend,
-        extras=extras,
         name="finger_post",
-        info={"pairs": FINGER_PAIRS},
-        **{**FINGER_OPTIONS, **options},
+        pairs=FINGER_PAIRS,
+        options={**FINGER_OPTIONS, **options},
     )
 
 

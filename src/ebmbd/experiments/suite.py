@@ -142,25 +142,15 @@ def solve_tasks(tasks: list[F.Task], method, batch: int) -> list[dict]:
 
 def _solve_tasks_shooting(tasks: list[F.Task], method, key) -> list[dict]:
     """``ShootingNLP`` on each task in turn; its functions compiled once per family, arrays as arguments."""
-    from ebmbd.barriers import aggregate_margin
+    from ebmbd.methods.shooting import shooting_functions
     from ebmbd.result import STATUS_INFEASIBLE, STATUS_ITERATE
 
     template = tasks[0].problem
     fns = _COMPILED.get(key)
     if fns is None:
-
-        def evaluate(params, y):
-            return _rebuild(template, params).evaluate(y[None])
-
-        def final(params, y):
-            ev = evaluate(params, y)
-            return ev.cost[0], aggregate_margin(ev.constraints)[0], _rebuild(template, params).outputs(y)
-
-        fns = (
-            jax.jit(jax.value_and_grad(lambda p, y: evaluate(p, y).cost[0], argnums=1)),
-            jax.jit(lambda p, y: evaluate(p, y).constraints[0]),
-            jax.jit(jax.jacrev(lambda p, y: evaluate(p, y).constraints[0], argnums=1)),
-            jax.jit(final),
+        fns = shooting_functions(
+            lambda params, d: _rebuild(template, params).evaluate(d),
+            lambda params, y: _rebuild(template, params).outputs(y),
         )
         _COMPILED[key] = fns
     results = []

@@ -28,6 +28,7 @@ import time
 import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from typing import Any, ClassVar
 
 import jax
@@ -42,26 +43,43 @@ from ebmbd.result import STATUS_INFEASIBLE, STATUS_ITERATE, History, SolveResult
 _FUNCTIONS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
+def shooting_functions(evaluate: Callable, outputs: Callable) -> tuple:
+    """Jitted functions of ``(params, y)`` for :meth:`ShootingNLP.solve_with`.
+
+    ``evaluate(params, decisions)`` is an ``Evaluation`` of a batch, ``outputs(params, y)``
+    the problem's outputs of one decision. Returns (value_and_grad J, g, Jacobian of g,
+    final) with ``final(params, y) -> (J, margin, outputs)``; bind ``params`` with
+    ``functools.partial``.
+    """
+
+    def cost(params, y):
+        return evaluate(params, y[None]).cost[0]
+
+    def cons(params, y):
+        return evaluate(params, y[None]).constraints[0]
+
+    def final(params, y):
+        ev = evaluate(params, y[None])
+        return ev.cost[0], aggregate_margin(ev.constraints)[0], outputs(params, y)
+
+    return (
+        jax.jit(jax.value_and_grad(cost, argnums=1)),
+        jax.jit(cons),
+        jax.jit(jax.jacrev(cons, argnums=1)),
+        jax.jit(final),
+    )
+
+
 def _functions(problem):
-    """Jitted (J, ∇J), g, its Jacobian, and (J, margin, outputs) of one decision, cached per problem."""
+    """:func:`shooting_functions` of ``problem`` (no parameters), cached per problem."""
     try:
         hit = _FUNCTIONS.get(problem)
     except TypeError:
         hit = None
     if hit is not None:
         return hit
-
-    def cost(y):
-        return problem.evaluate(y[None]).cost[0]
-
-    def cons(y):
-        return problem.evaluate(y[None]).constraints[0]
-
-    def final(y):
-        ev = problem.evaluate(y[None])
-        return ev.cost[0], aggregate_margin(ev.constraints)[0], problem.outputs(y)
-
-    fns = (jax.jit(jax.value_and_grad(cost)), jax.jit(cons), jax.jit(jax.jacrev(cons)), jax.jit(final))
+    fns = shooting_functions(lambda _, d: problem.evaluate(d), lambda _, y: problem.outputs(y))
+    fns = tuple(partial(f, ()) for f in fns)
     with contextlib.suppress(TypeError):  # not weakly referenceable: not cached
         _FUNCTIONS[problem] = fns
     return fns
