@@ -54,6 +54,18 @@ def configs() -> dict:
         "table2": uvms.methods()["eb-mbd"],
         "default": ebmbd.EBMBD(num_samples=SAMPLES, num_steps=STEPS),
         "default-hash": ebmbd.EBMBD(num_samples=SAMPLES, num_steps=STEPS, noise="hash"),
+        # one factor of Table II's configuration at a time, on top of the default
+        "default-lambda2": ebmbd.EBMBD(num_samples=SAMPLES, num_steps=STEPS, temperature=2.0),
+        "default-fixed-barrier": ebmbd.EBMBD(
+            num_samples=SAMPLES, num_steps=STEPS, barrier=presets.UVMS_BARRIER
+        ),
+        "default-lowest-cost": ebmbd.EBMBD(num_samples=SAMPLES, num_steps=STEPS, output_rule="lowest-cost"),
+        "default-binding": ebmbd.EBMBD(
+            num_samples=SAMPLES, num_steps=STEPS, barrier=ebmbd.AdaptiveBarrier(calibrate="binding")
+        ),
+        "default-floor1": ebmbd.EBMBD(
+            num_samples=SAMPLES, num_steps=STEPS, barrier=ebmbd.AdaptiveBarrier(spread_floor=1.0)
+        ),
     }
 
 

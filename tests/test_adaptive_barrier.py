@@ -124,6 +124,49 @@ def test_spread_floor_does_not_touch_a_positive_quantile():
     assert float(st.c_max) < 2.0 * np.std(g)
 
 
+def test_binding_calibration_waits_while_the_samples_are_clear():
+    b = AdaptiveBarrier(calibrate="binding", initial_alive=0.9)
+    clear = _cons(np.linspace(0.2, 0.6, 101))  # every sample feasible: nothing binds yet
+    st = b.init_state(S)
+    for k in range(3):
+        st = b.update(st, k, S, clear, jnp.float32(1.0))
+        assert float(st.offset) == CALIBRATION_OFFSET and float(st.c_max) < 0
+        assert float(st.hardness) == b.mu  # mu held while waiting
+        assert float(b.params(st, k + 1, S)[0]) == CALIBRATION_OFFSET
+    g = -jnp.linspace(0.0, 1.0, 101)  # step 3 binds: 90 % alive needs c = 0.9
+    st = b.update(st, 3, S, g[:, None], jnp.float32(1.0))
+    assert float(st.c_max) == pytest.approx(0.9, abs=0.011)
+    assert float(st.start) == pytest.approx(3 / (S - 1))
+    # the envelope runs from the calibration step: c_max there, 0 at close_at
+    assert float(b.envelope(st.c_max, 3, S, st.start)) == pytest.approx(float(st.c_max))
+    k_close = int(np.ceil(b.close_at * (S - 1)))
+    assert float(b.envelope(st.c_max, k_close, S, st.start)) == 0.0
+    assert 0 < float(st.offset) <= float(b.envelope(st.c_max, 4, S, st.start)) + 1e-6
+    nxt = b.update(st, 4, S, clear, jnp.float32(1.0))  # calibrated once: a later clear step does not reset it
+    assert float(nxt.c_max) == float(st.c_max) and float(nxt.start) == float(st.start)
+
+
+def test_binding_calibration_on_a_first_step_that_binds_is_the_first_step_schedule():
+    rng = np.random.default_rng(3)
+    f = jnp.float32
+    for _ in range(5):
+        g = _cons(rng.normal(-0.3, 0.5, 64))
+        first, binding = AdaptiveBarrier(), AdaptiveBarrier(calibrate="binding")
+        a, b = first.init_state(S), binding.init_state(S)
+        for k in range(S):
+            a = first.update(a, k, S, g, f(0.6))
+            b = binding.update(b, k, S, g, f(0.6))
+            assert [float(x) for x in a] == [float(x) for x in b]
+            g = g + f(0.02)
+
+
+def test_binding_calibration_validation():
+    with pytest.raises(ValueError, match="calibrate must be"):
+        AdaptiveBarrier(calibrate="late")
+    with pytest.raises(ValueError, match="spread_floor applies only"):
+        AdaptiveBarrier(calibrate="binding", spread_floor=1.0)
+
+
 def test_linear_close_caps_each_tightening_step():
     healthy = _cons(np.linspace(0.0, 1.0, 100))  # every sample feasible: c_req = 0
     c_max = jnp.float32(1.0)
@@ -268,7 +311,8 @@ def test_composed_update_is_bit_identical_to_the_unsplit_one():
     for (ci, k, st, cons, a), want in zip(_golden_cases(), _GOLDEN, strict=True):
         b = AdaptiveBarrier(**_GOLDEN_CONFIGS[ci])
         got = b.update(AdaptiveState(f(st[0]), f(st[1]), f(st[2])), k, S, jnp.asarray(cons), f(a))
-        assert tuple(float(x).hex() for x in got) == want, (ci, k)
+        assert tuple(float(x).hex() for x in got[:3]) == want, (ci, k)
+        assert float(got.start) == 0.0  # calibrate="first": the emergence runs from p = 0
 
 
 def _annulus_problem():

@@ -189,12 +189,15 @@ class AdaptiveState(NamedTuple):
     Attributes:
         offset: c for the next step.
         hardness: μ for the next step.
-        c_max: the calibrated initial offset (set after step 0).
+        c_max: the calibrated initial offset (set after the calibration step); negative
+            while ``calibrate="binding"`` waits for the constraint to bind.
+        start: p_cal, the progress of the calibration step (0 unless ``calibrate="binding"``).
     """
 
     offset: jnp.ndarray
     hardness: jnp.ndarray
     c_max: jnp.ndarray
+    start: jnp.ndarray = np.float32(0.0)
 
 
 def _finite_quantile(g: jnp.ndarray, q: float) -> jnp.ndarray:
@@ -281,6 +284,15 @@ class AdaptiveBarrier(Barrier):
        the samples' margins differ, so that samples that graze the constraint stay
        alive long enough to inform the weights (its measured effect is in the
        documentation's adaptive-barrier page).
+       With ``calibrate="binding"`` the calibration waits instead: while at least ρ₀ of a
+       step's samples are feasible the step stays a plain MBD step (c = ``CALIBRATION_OFFSET``,
+       μ held), and the first step k_cal whose quantile offset is positive sets c_max
+       as above; the emergence then runs from p_cal = p_{k_cal} rather than from 0 (the
+       envelope below with p_k - p_cal for p_k and p_close - p_cal for p_close). On a task
+       whose first samples already bind (k_cal = 0) both modes are the same schedule.
+       This follows the paper's intent (c_max large enough that every sample starts
+       alive) on tasks whose constraint binds only once the iterate has moved, such as
+       reaching into a box from outside it.
     2. **Offset.** c_req = max(0, -Q_{1-ρ}(g)) is the offset that keeps a fraction
        ρ = ``target_alive`` alive, c_floor the same for ρ_min = ``min_alive``. Then
 
@@ -338,6 +350,8 @@ class AdaptiveBarrier(Barrier):
         min_alive: ρ_min of the back-off; 0 disables it.
         mu_decay_closed: log-μ decrease per step in the closed phase (c = 0) when healthy.
         aggregation: ``"min"`` (paper) or ``"sum"`` (per-entry log barriers).
+        calibrate: ``"first"`` (c_max from step 0's samples) or ``"binding"`` (from the first
+            step where fewer than ρ₀ of the samples are feasible; see step 1).
     """
 
     target_alive: float = 0.5
@@ -353,9 +367,20 @@ class AdaptiveBarrier(Barrier):
     min_alive: float = 0.1
     mu_decay_closed: float = 0.3
     aggregation: Aggregation = "min"
+    calibrate: Literal["first", "binding"] = "first"
 
     def __post_init__(self):
         _check_numbers(self)
+        if self.calibrate not in ("first", "binding"):
+            raise ValueError(
+                f"calibrate must be 'first' or 'binding', got {self.calibrate!r}; 'binding' waits for the "
+                "first step where the constraint binds"
+            )
+        if self.calibrate == "binding" and self.spread_floor > 0:
+            raise ValueError(
+                "spread_floor applies only to calibrate='first' (it replaces a c_max of 0 there); "
+                "set spread_floor=0 with calibrate='binding'"
+            )
         for nm in ("target_alive", "initial_alive"):
             v = getattr(self, nm)
             if not 0 < v < 1:
@@ -384,15 +409,18 @@ class AdaptiveBarrier(Barrier):
 
     def init_state(self, num_steps: int) -> AdaptiveState:
         f = jnp.float32
-        return AdaptiveState(f(CALIBRATION_OFFSET), f(self.mu), f(0.0))
+        return AdaptiveState(f(CALIBRATION_OFFSET), f(self.mu), f(0.0), f(0.0))
 
     def params(self, state: AdaptiveState, k, num_steps: int):
         closed = progress(k, num_steps) >= self.close_at
         return jnp.where(closed, 0.0, state.offset).astype(jnp.float32), state.hardness
 
-    def envelope(self, c_max, k, num_steps: int) -> jnp.ndarray:
-        """e_k = c_max · max(0, 1 - p_k / p_close)^power: the largest offset the envelope allows at step k."""
-        return c_max * jnp.clip(1.0 - progress(k, num_steps) / self.close_at, 0.0, 1.0) ** self.envelope_power
+    def envelope(self, c_max, k, num_steps: int, start=0.0) -> jnp.ndarray:
+        """e_k = c_max · max(0, 1 - (p_k - p_cal) / (p_close - p_cal))^power, p_cal = ``start``:
+        the largest offset the envelope allows at step k."""
+        span = jnp.maximum(self.close_at - start, 1e-6)
+        frac = 1.0 - (progress(k, num_steps) - start) / span
+        return c_max * jnp.clip(frac, 0.0, 1.0) ** self.envelope_power
 
     def max_step(self, sigma_g, c_max, num_steps: int) -> jnp.ndarray:
         """Δ_max = ``max_rate`` · σ_g, capped at c_max / (p_close S) with ``linear_close``."""
@@ -405,18 +433,26 @@ class AdaptiveBarrier(Barrier):
         """Next (c, μ, c_max) from step ``k``'s ``constraints`` (N, K): the class docstring's steps 1-3."""
         g = aggregate_margin(constraints)
         g = jnp.where(jnp.isnan(g), -jnp.inf, g)
-        first = jnp.asarray(k) == 0
         sigma_g = margin_spread(g)
-        c_max = jnp.where(
-            first, calibrated_c_max(g, sigma_g, self.initial_alive, self.spread_floor), state.c_max
-        )
+        calibrated = calibrated_c_max(g, sigma_g, self.initial_alive, self.spread_floor)
+        if self.calibrate == "first":
+            first = jnp.asarray(k) == 0
+            waiting = jnp.asarray(False)
+            start = state.start
+        else:  # "binding": calibrate at the first step whose quantile offset is > 0 (or not finite)
+            pending = (jnp.asarray(k) == 0) | (state.c_max < 0)
+            binds = ~(-_finite_quantile(g, 1.0 - self.initial_alive) <= 0)
+            first = pending & binds
+            waiting = pending & ~binds
+            start = jnp.where(first, progress(k, num_steps), state.start)
+        c_max = jnp.where(first, calibrated, state.c_max)
         c_now = jnp.where(first, c_max, state.offset)
         c_req = alive_offset(g, self.target_alive)
         c_next = next_offset(
             c_now,
             c_req,
             alive_offset(g, self.min_alive),
-            self.envelope(c_max, k + 1, num_steps),
+            self.envelope(c_max, k + 1, num_steps, start),
             self.max_step(sigma_g, c_max, num_steps),
             back_off=self.min_alive > 0,
         )
@@ -431,7 +467,9 @@ class AdaptiveBarrier(Barrier):
             self.mu_range,
             self.mu_gain,
             self.mu_decay_closed,
-            hold=first,
+            hold=first | waiting,
         )
+        c_next = jnp.where(waiting, CALIBRATION_OFFSET, c_next)
+        c_max = jnp.where(waiting, -1.0, c_max)
         f = jnp.float32
-        return AdaptiveState(f(c_next), f(mu_next), f(c_max))
+        return AdaptiveState(f(c_next), f(mu_next), f(c_max), f(start))
