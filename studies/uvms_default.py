@@ -63,6 +63,11 @@ def configs() -> dict:
         "default-binding": ebmbd.EBMBD(
             num_samples=SAMPLES, num_steps=STEPS, barrier=ebmbd.AdaptiveBarrier(calibrate="binding")
         ),
+        "default-floor1-linear": ebmbd.EBMBD(
+            num_samples=SAMPLES,
+            num_steps=STEPS,
+            barrier=ebmbd.AdaptiveBarrier(spread_floor=1.0, linear_close="floor"),
+        ),
         "default-floor1": ebmbd.EBMBD(
             num_samples=SAMPLES, num_steps=STEPS, barrier=ebmbd.AdaptiveBarrier(spread_floor=1.0)
         ),

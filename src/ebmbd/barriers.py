@@ -192,12 +192,14 @@ class AdaptiveState(NamedTuple):
         c_max: the calibrated initial offset (set after the calibration step); negative
             while ``calibrate="binding"`` waits for the constraint to bind.
         start: p_cal, the progress of the calibration step (0 unless ``calibrate="binding"``).
+        floored: 1.0 where c_max came from ``spread_floor`` (every first sample clear), else 0.0.
     """
 
     offset: jnp.ndarray
     hardness: jnp.ndarray
     c_max: jnp.ndarray
     start: jnp.ndarray = np.float32(0.0)
+    floored: jnp.ndarray = np.float32(0.0)
 
 
 def _finite_quantile(g: jnp.ndarray, q: float) -> jnp.ndarray:
@@ -342,7 +344,9 @@ class AdaptiveBarrier(Barrier):
         close_at: p_close, progress from which c = 0.
         max_rate: largest tightening per step, in units of σ_g.
         spread_floor: β, c_max = β σ_g of the first step's margins where the quantile gives 0 (0: off).
-        linear_close: also cap the tightening per step at c_max / (close_at S).
+        linear_close: also cap the tightening per step at c_max / (close_at S); ``"floor"``: only
+            where c_max came from ``spread_floor`` (the first samples were clear, so their alive
+            fraction says nothing about how fast the offset may close).
         mu: μ₀, the initial (and smallest) hardness.
         mu_gain: step of the log-μ controller per reverse step.
         mu_range: μ stays within [μ₀, μ₀ · mu_range].
@@ -359,7 +363,7 @@ class AdaptiveBarrier(Barrier):
     close_at: float = 0.85
     max_rate: float = 1.0
     spread_floor: float = 0.0
-    linear_close: bool = False
+    linear_close: bool | Literal["floor"] = False
     mu: float = 1.0
     mu_gain: float = 0.05
     mu_range: float = 100.0
@@ -391,8 +395,8 @@ class AdaptiveBarrier(Barrier):
             raise ValueError(f"max_rate must be > 0, got {self.max_rate}")
         if not self.spread_floor >= 0:
             raise ValueError(f"spread_floor must be >= 0, got {self.spread_floor}; 0 turns the floor off")
-        if not isinstance(self.linear_close, bool):
-            raise TypeError(f"linear_close must be True or False, got {self.linear_close!r}")
+        if not (isinstance(self.linear_close, bool) or self.linear_close == "floor"):
+            raise TypeError(f"linear_close must be True, False or 'floor', got {self.linear_close!r}")
         if not self.mu > 0:
             raise ValueError(f"mu must be > 0, got {self.mu}; it is the initial barrier hardness")
         if not self.mu_gain >= 0:
@@ -409,7 +413,7 @@ class AdaptiveBarrier(Barrier):
 
     def init_state(self, num_steps: int) -> AdaptiveState:
         f = jnp.float32
-        return AdaptiveState(f(CALIBRATION_OFFSET), f(self.mu), f(0.0), f(0.0))
+        return AdaptiveState(f(CALIBRATION_OFFSET), f(self.mu), f(0.0), f(0.0), f(0.0))
 
     def params(self, state: AdaptiveState, k, num_steps: int):
         closed = progress(k, num_steps) >= self.close_at
@@ -422,11 +426,14 @@ class AdaptiveBarrier(Barrier):
         frac = 1.0 - (progress(k, num_steps) - start) / span
         return c_max * jnp.clip(frac, 0.0, 1.0) ** self.envelope_power
 
-    def max_step(self, sigma_g, c_max, num_steps: int) -> jnp.ndarray:
-        """Δ_max = ``max_rate`` · σ_g, capped at c_max / (p_close S) with ``linear_close``."""
+    def max_step(self, sigma_g, c_max, num_steps: int, floored=False) -> jnp.ndarray:
+        """Δ_max = ``max_rate`` · σ_g, capped at c_max / (p_close S) with ``linear_close``
+        (with ``"floor"``, only where ``floored``: c_max came from the spread floor)."""
         rate = self.max_rate * sigma_g
-        if self.linear_close:
+        if self.linear_close is True:
             rate = jnp.minimum(rate, c_max / (self.close_at * num_steps))
+        elif self.linear_close == "floor":
+            rate = jnp.where(floored, jnp.minimum(rate, c_max / (self.close_at * num_steps)), rate)
         return rate
 
     def update(self, state: AdaptiveState, k, num_steps: int, constraints, alive_fraction) -> AdaptiveState:
@@ -446,6 +453,8 @@ class AdaptiveBarrier(Barrier):
             waiting = pending & ~binds
             start = jnp.where(first, progress(k, num_steps), state.start)
         c_max = jnp.where(first, calibrated, state.c_max)
+        clear = ~(-_finite_quantile(g, 1.0 - self.initial_alive) > 0) & (self.spread_floor > 0)
+        floored = jnp.where(first, clear, state.floored > 0)
         c_now = jnp.where(first, c_max, state.offset)
         c_req = alive_offset(g, self.target_alive)
         c_next = next_offset(
@@ -453,7 +462,7 @@ class AdaptiveBarrier(Barrier):
             c_req,
             alive_offset(g, self.min_alive),
             self.envelope(c_max, k + 1, num_steps, start),
-            self.max_step(sigma_g, c_max, num_steps),
+            self.max_step(sigma_g, c_max, num_steps, floored),
             back_off=self.min_alive > 0,
         )
         a = jnp.where(first, self.target_alive, alive_fraction)
@@ -472,4 +481,4 @@ class AdaptiveBarrier(Barrier):
         c_next = jnp.where(waiting, CALIBRATION_OFFSET, c_next)
         c_max = jnp.where(waiting, -1.0, c_max)
         f = jnp.float32
-        return AdaptiveState(f(c_next), f(mu_next), f(c_max), f(start))
+        return AdaptiveState(f(c_next), f(mu_next), f(c_max), f(start), f(floored))

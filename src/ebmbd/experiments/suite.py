@@ -37,7 +37,7 @@ METHODS = ("mbd", "eb-mbd-paper", "eb-mbd", "mppi", "cem")
 #: Reference solvers, run only when named in ``--methods``: they enter "cost / best".
 REFERENCES = ("shooting-nlp", "eb-mbd-10x")
 #: Measured candidates for the default, run only when named in ``--methods``.
-CANDIDATES = ("eb-mbd-smooth-half",)
+CANDIDATES = ("eb-mbd-smooth-half", "eb-mbd-binding")
 LABELS = {
     "mbd": "MBD",
     "eb-mbd-paper": "EB-MBD (paper schedule)",
@@ -47,6 +47,7 @@ LABELS = {
     "shooting-nlp": "SLSQP shooting, 4 starts",
     "eb-mbd-10x": "EB-MBD (default), 10x samples",
     "eb-mbd-smooth-half": "EB-MBD (half smooth noise)",
+    "eb-mbd-binding": "EB-MBD (calibrated where the constraint binds)",
 }
 
 
@@ -57,6 +58,7 @@ def methods(num_samples: int, num_steps: int) -> dict:
     on the decision with JAX gradients from 4 random starts) and ``"eb-mbd-10x"`` (the
     default EB-MBD with 10 times the samples).
     """
+    from ebmbd.barriers import AdaptiveBarrier
     from ebmbd.methods import CEM, EBMBD, MBD, MPPI
     from ebmbd.methods.shooting import ShootingNLP
     from ebmbd.presets import PAPER_2D_BARRIER
@@ -72,6 +74,8 @@ def methods(num_samples: int, num_steps: int) -> dict:
         "eb-mbd-10x": EBMBD(num_samples=10 * num_samples, num_steps=num_steps),
         # half the samples with noise smoothed over 10 steps (docs/suite.md)
         "eb-mbd-smooth-half": EBMBD(**size, noise_correlation=10.0, correlated_fraction=0.5),
+        # c_max calibrated at the first step where the constraint binds (AdaptiveBarrier docstring)
+        "eb-mbd-binding": EBMBD(**size, barrier=AdaptiveBarrier(calibrate="binding")),
     }
 
 
