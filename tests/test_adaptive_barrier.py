@@ -160,6 +160,31 @@ def test_binding_calibration_on_a_first_step_that_binds_is_the_first_step_schedu
             g = g + f(0.02)
 
 
+def test_linear_close_floor_caps_only_a_c_max_from_the_spread_floor():
+    clear = _cons(np.linspace(0.2, 0.6, 101))  # every first sample clear: c_max from the floor
+    b = AdaptiveBarrier(spread_floor=1.0, linear_close="floor", close_at=1.0, min_alive=0.0)
+    st = b.update(b.init_state(S), 0, S, clear, jnp.float32(1.0))
+    assert float(st.floored) == 1.0
+    c_max = float(st.c_max)
+    nxt = b.update(st, 1, S, clear, jnp.float32(1.0))  # c_req = 0: the cap decides
+    capped = min(float(st.offset) - c_max / S, float(b.envelope(st.c_max, 2, S)))
+    assert float(nxt.offset) == pytest.approx(capped, abs=1e-6)
+    uncapped = AdaptiveBarrier(spread_floor=1.0, close_at=1.0, min_alive=0.0).update(st, 1, S, clear, 1.0)
+    assert float(uncapped.offset) < float(nxt.offset) - 1e-3
+    # where the first samples bind, "floor" is the uncapped schedule, state for state
+    rng = np.random.default_rng(5)
+    g = _cons(rng.normal(-0.3, 0.5, 64))
+    plain, floor = AdaptiveBarrier(spread_floor=1.0), AdaptiveBarrier(spread_floor=1.0, linear_close="floor")
+    a, c = plain.init_state(S), floor.init_state(S)
+    for k in range(S):
+        a = plain.update(a, k, S, g, jnp.float32(0.7))
+        c = floor.update(c, k, S, g, jnp.float32(0.7))
+        assert [float(x) for x in a] == [float(x) for x in c]
+        g = g + jnp.float32(0.03)
+    with pytest.raises(TypeError, match="linear_close"):
+        AdaptiveBarrier(linear_close="always")
+
+
 def test_binding_calibration_validation():
     with pytest.raises(ValueError, match="calibrate must be"):
         AdaptiveBarrier(calibrate="late")
