@@ -68,6 +68,11 @@ def configs() -> dict:
             num_steps=STEPS,
             barrier=ebmbd.AdaptiveBarrier(spread_floor=1.0, linear_close="floor"),
         ),
+        "default-floor2-linear": ebmbd.EBMBD(
+            num_samples=SAMPLES,
+            num_steps=STEPS,
+            barrier=ebmbd.AdaptiveBarrier(spread_floor=2.0, linear_close="floor"),
+        ),
         "default-floor1": ebmbd.EBMBD(
             num_samples=SAMPLES, num_steps=STEPS, barrier=ebmbd.AdaptiveBarrier(spread_floor=1.0)
         ),

@@ -37,7 +37,7 @@ METHODS = ("mbd", "eb-mbd-paper", "eb-mbd", "mppi", "cem")
 #: Reference solvers, run only when named in ``--methods``: they enter "cost / best".
 REFERENCES = ("shooting-nlp", "eb-mbd-10x")
 #: Measured candidates for the default, run only when named in ``--methods``.
-CANDIDATES = ("eb-mbd-smooth-half", "eb-mbd-binding")
+CANDIDATES = ("eb-mbd-smooth-half", "eb-mbd-binding", "eb-mbd-floor-linear")
 LABELS = {
     "mbd": "MBD",
     "eb-mbd-paper": "EB-MBD (paper schedule)",
@@ -48,6 +48,7 @@ LABELS = {
     "eb-mbd-10x": "EB-MBD (default), 10x samples",
     "eb-mbd-smooth-half": "EB-MBD (half smooth noise)",
     "eb-mbd-binding": "EB-MBD (calibrated where the constraint binds)",
+    "eb-mbd-floor-linear": "EB-MBD (spread floor, linear close where the first samples are clear)",
 }
 
 
@@ -76,6 +77,8 @@ def methods(num_samples: int, num_steps: int) -> dict:
         "eb-mbd-smooth-half": EBMBD(**size, noise_correlation=10.0, correlated_fraction=0.5),
         # c_max calibrated at the first step where the constraint binds (AdaptiveBarrier docstring)
         "eb-mbd-binding": EBMBD(**size, barrier=AdaptiveBarrier(calibrate="binding")),
+        # c_max = sigma_g and a linear closing cap where every first sample is feasible
+        "eb-mbd-floor-linear": EBMBD(**size, barrier=AdaptiveBarrier(spread_floor=1.0, linear_close="floor")),
     }
 
 
