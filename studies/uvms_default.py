@@ -8,6 +8,16 @@ Every configuration runs 128 samples x 60 steps x horizon 100 (the size of ``ebm
   its default (nothing set for this task);
 * ``default-hash``: the default with ``noise="hash"``.
 
+One change to the default at a time (the factors that tell the default from ``table2``, and
+candidates for the case where every first sample is clear of the box):
+
+* ``default-lambda2``: ``temperature=2.0`` (Table II's λ);
+* ``default-fixed-barrier``: Table II's fixed schedule ``presets.UVMS_BARRIER``;
+* ``default-lowest-cost``: ``output_rule="lowest-cost"``;
+* ``default-binding``: ``AdaptiveBarrier(calibrate="binding")``;
+* ``default-floor1``, ``default-floor1-linear``, ``default-floor2-linear``:
+  ``AdaptiveBarrier(spread_floor=β)``, β = 1 or 2, with ``linear_close="floor"`` where named.
+
 ``--layouts`` runs each on variants of the obstacle (``uvms.BoxLayout``): ``paper`` (the
 box of Table II), ``ahead`` (moved 0.2 m to -y, straight ahead of the vehicle), ``far-high``
 (0.15 m further and 0.1 m higher), ``window-0.18`` and ``window-0.12`` (the window's side),
