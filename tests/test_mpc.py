@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -147,6 +148,60 @@ def test_an_infeasible_first_plan_is_restored_before_the_episode():
     ctl.restore = False
     ep = ctl.run(moving2d.Plant(sc), 2, seed=0)
     assert ep.restorations == 0 and np.all(np.isnan(ep.ticks[0].action))
+
+
+def _count_compilations():
+    """A listener counting XLA compilations, and a function that removes it and returns the count."""
+    count = [0]
+
+    def listener(event, duration, **kwargs):
+        if event == "/jax/core/compile/backend_compile_duration":
+            count[0] += 1
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+
+    def stop():
+        jax.monitoring.unregister_event_duration_listener(listener)
+        return count[0]
+
+    return stop
+
+
+@pytest.mark.parametrize("recovery_steps", [None, 3])
+def test_replans_do_not_recompile(recovery_steps):
+    """After ``compile``, an episode's replans (warm, cold, checks, restorations) compile nothing."""
+    sc = moving2d.scene(0, num_moving=2)
+    task = moving2d.Task(sc, horizon=12, margin=0.1, margin_ramp=2)
+    eb = ebmbd.EBMBD(num_samples=16, num_steps=8, temperature=0.01)
+    ctl = Controller(task, eb, replan_every=1, warm_steps=3, recovery_steps=recovery_steps)
+    plant = moving2d.Plant(sc, drift=moving2d.random_drift(0, 0.02), seed=0)
+    ctl.compile(plant.measure())
+    stop = _count_compilations()
+    ep = ctl.run(plant, 4, seed=0)  # the first plan and 3 replans
+    assert stop() == 0
+    assert ep.replans == 3
+    # a new task of the same structure (another scene, same cache key) reuses the compiled pieces
+    other = moving2d.scene(1, num_moving=2)
+    ctl.task = moving2d.Task(other, horizon=12, margin=0.1, margin_ramp=2)
+    stop = _count_compilations()
+    ctl.run(moving2d.Plant(other), 3, seed=1)
+    assert stop() == 0
+
+
+def test_recovery_steps_bound_the_in_loop_solves():
+    sc = moving2d.scene(0, num_moving=2)
+    task = moving2d.Task(sc, horizon=HORIZON)
+    first = ebmbd.EBMBD(num_samples=128, num_steps=60, temperature=0.01)
+    crash = _Crash(num_samples=4, num_steps=2)
+    eb = ebmbd.EBMBD(num_samples=8, num_steps=20, temperature=0.01)
+    ctl = Controller(task, eb, warm_steps=2, recovery_steps=4, initial_method=first)
+    assert ctl._evaluations("cold") == 8 * 4 and ctl._evaluations("restore") == 8 * (4 + 2)
+    assert ctl._evaluations("first") == 128 * 60
+    assert Controller(task, eb, warm_steps=2)._evaluations("cold") == 8 * 20
+    with pytest.raises(ValueError, match="recovery_steps"):
+        Controller(task, eb, recovery_steps=21)
+    with pytest.raises(TypeError, match="recovery_steps"):
+        Controller(task, crash, recovery_steps=1)
 
 
 def test_controller_rejects_bad_arguments():

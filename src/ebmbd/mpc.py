@@ -366,6 +366,11 @@ class Controller:
             the task warm from its plan (``warm_steps``, or S when None; skipped for
             methods ``warm_start`` does not support), and execute the candidate with the
             largest margin. False: the larger margin of the new plan and the backup.
+        recovery_steps: reverse steps of the solves made inside the loop other than warm
+            replans: a cold replan while no feasible plan is held, and the restoration's
+            solve from noise. None: the method's S (a full cold solve). k < S runs k steps
+            spread over the whole schedule, from noise (:func:`warm_start` from a zero plan
+            at progress 0, forward-noised): a real-time loop bounds its recoveries so.
 
     Compiled pieces are cached per ``task.cache_key`` (or the task's id when it has
     none): tasks with equal keys must build problems of the same structure, differing
@@ -384,6 +389,7 @@ class Controller:
     open_loop: bool = False
     tighten: float = 0.0
     restore: bool = True
+    recovery_steps: int | None = None
 
     def __post_init__(self):
         if not isinstance(self.method, Method):
@@ -402,6 +408,21 @@ class Controller:
                 raise ValueError(
                     f"warm_steps must be <= method.num_steps ({self.method.num_steps}), got {self.warm_steps}"
                 )
+        if self.recovery_steps is not None:
+            if not _is_positive_int(self.recovery_steps):
+                raise ValueError(
+                    f"recovery_steps must be a positive integer or None, got {self.recovery_steps!r}"
+                )
+            if not isinstance(self.method, MBD | MPPI | CEM):
+                raise TypeError(
+                    "recovery_steps needs an MBD, EBMBD, MPPI or CEM method, got "
+                    + type(self.method).__name__
+                )
+            if self.recovery_steps > self.method.num_steps:
+                raise ValueError(
+                    f"recovery_steps must be <= method.num_steps ({self.method.num_steps}), "
+                    f"got {self.recovery_steps}"
+                )
         if not (np.isfinite(self.tighten) and self.tighten >= 0):
             raise ValueError(f"tighten must be a finite number >= 0, got {self.tighten!r}")
         if self.warm_from is not None and not (
@@ -418,10 +439,19 @@ class Controller:
 
     def _solver(self, which: str) -> Callable:
         task_key = getattr(self.task, "cache_key", None) or ("id", id(self.task))
-        if which == "first" and self.initial_method in (None, self.method):
+        if which == "first" and self.initial_method in (None, self.method) and self.recovery_steps is None:
             which = "cold"  # the same computation
         method = (self.initial_method or self.method) if which == "first" else self.method
-        key = (type(self.task), task_key, which, method, self.warm_steps, self.warm_from, self.tighten)
+        key = (
+            type(self.task),
+            task_key,
+            which,
+            method,
+            self.warm_steps,
+            self.warm_from,
+            self.tighten,
+            self.recovery_steps,
+        )
         hit = _COMPILED.get(key)
         if hit is not None and (task_key[0] != "id" or hit[0] is self.task):
             return hit[1]
@@ -447,7 +477,7 @@ class Controller:
             method = self.method
 
             def go(params, plan, key):
-                return _run_reverse_process(task._problem(params), method, key)
+                return _run_reverse_process(task._problem(params), task._recovery(method, plan), key)
 
         elif which == "restore":  # restoration from noise, then a warm solve of the task from its plan
             # (``plan`` is unused: a restoration from a plan that failed stays in its basin)
@@ -456,7 +486,8 @@ class Controller:
             def go(params, plan, key):
                 problem = task._problem(params)
                 k1, k2 = jax.random.split(key)
-                restored = _run_reverse_process(Restoration(problem), base, k1)["decision"]
+                recovery = task._recovery(base, plan)
+                restored = _run_reverse_process(Restoration(problem), recovery, k1)["decision"]
                 rows = (base.num_samples, *plan.shape)
                 if not isinstance(base, MBD | MPPI | CEM):
                     g = aggregate_margin(problem.evaluate(jnp.broadcast_to(restored, rows)).constraints)[0]
@@ -472,13 +503,21 @@ class Controller:
                 return {"decision": decision, "margin": jnp.where(take, g_p, g_r)}
 
         else:  # "check": the model margin and cost of one plan from the measured state
-            rows = self.method.num_samples  # the batch shape of the solves: evaluators compiled for it serve
+            # the batch shape of the solves, whose evaluators are compiled already, unless the task
+            # says a smaller batch costs less (``check_rows``: its evaluation is cheaper per row)
+            rows = getattr(self.task, "check_rows", None) or self.method.num_samples
 
             def go(params, plan, key):
                 ev = task._problem(params).evaluate(jnp.broadcast_to(plan, (rows, *plan.shape)))
                 return {"margin": aggregate_margin(ev.constraints)[0], "cost": ev.cost[0]}
 
         return jax.jit(go)
+
+    def _recovery(self, method: Method, plan) -> Method:
+        """``method`` itself (S steps from noise), or its ``recovery_steps`` spread over the schedule."""
+        if self.recovery_steps is None or self.recovery_steps >= method.num_steps:
+            return method
+        return warm_start(method, jnp.zeros_like(plan), self.recovery_steps, 0.0, renoise=True)
 
     def _solve(self, which, params, plan, key):
         t0 = time.perf_counter()
@@ -502,10 +541,11 @@ class Controller:
             return m.num_samples * m.num_steps
         if which == "warm":
             return self.method.num_samples * int(self.warm_steps)
+        cold = min(self.recovery_steps or self.method.num_steps, self.method.num_steps)
         if which == "restore":
             polish = int(self.warm_steps or self.method.num_steps) if self._polishes else 0
-            return self.method.num_samples * (self.method.num_steps + polish)
-        return self.method.num_samples * self.method.num_steps
+            return self.method.num_samples * (cold + polish)
+        return self.method.num_samples * cold
 
     def compile(self, measurement) -> None:
         """Compile every piece on ``measurement`` (so the episode's timings exclude compilation)."""
@@ -515,8 +555,11 @@ class Controller:
         pieces = ("first", "check") + (("warm",) if self.warm_steps and not self.open_loop else ())
         if self.shield and self.restore:
             pieces += ("restore",)
-        for which in pieces:
+        if not self.open_loop:
+            pieces += ("cold",)  # a replan while no feasible plan is held
+        for which in dict.fromkeys(pieces):
             self._solve(which, params, plan, key)
+        jax.block_until_ready(jax.random.fold_in(key, 1))  # the loop's per-tick keys
 
     # -- the loop -------------------------------------------------------------
     def run(self, plant, steps: int, seed: int = 0, progress: Callable | None = None) -> Episode:

@@ -59,6 +59,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--episode-steps", type=int, default=None, help="steps per episode (uvms 100, 2d 80)")
     p.add_argument("--margin", type=float, default=None, help="tightening δ (uvms 0.005 m, 2d 0.1)")
     p.add_argument("--warm-from", type=float, default=None, help="progress a warm replan starts at (0.5)")
+    p.add_argument(
+        "--recovery-steps", type=int, default=None, help="steps of in-loop cold solves (uvms 6, 2d 100)"
+    )
+    p.add_argument(
+        "--first-samples", type=int, default=None, help="samples of the first plan (uvms 128, 2d 256)"
+    )
+    p.add_argument("--first-steps", type=int, default=None, help="steps of the first plan (uvms 60, 2d 100)")
     p.add_argument("--realtime", action="store_true", help="delay plans by their wall time")
 
 
@@ -72,6 +79,9 @@ DEFAULTS = {
         horizon=100,
         episode_steps=100,
         margin=0.005,
+        recovery_steps=60,
+        first_samples=128,
+        first_steps=60,
     ),
     "2d": dict(
         replan_every=2,
@@ -82,6 +92,9 @@ DEFAULTS = {
         horizon=40,
         episode_steps=80,
         margin=0.1,
+        recovery_steps=100,
+        first_samples=256,
+        first_steps=100,
     ),
 }
 # the tightening δ_j = δ min(1, j / ramp) must exceed the drift that can accumulate
@@ -97,11 +110,14 @@ def settings(args) -> dict:
         v = getattr(args, k, None)
         if v is not None:
             cfg[k] = v
-    for k in ("replan_every", "warm_steps", "samples", "steps", "horizon", "episode_steps"):
+    ints = ("replan_every", "warm_steps", "samples", "steps", "horizon", "episode_steps")
+    for k in (*ints, "recovery_steps", "first_samples", "first_steps"):
         if isinstance(cfg[k], bool) or not isinstance(cfg[k], int) or cfg[k] < 1:
             raise ValueError(f"--{k.replace('_', '-')} must be a positive integer, got {cfg[k]!r}")
     if cfg["warm_steps"] > cfg["steps"]:
         raise ValueError(f"--warm-steps ({cfg['warm_steps']}) must be <= --steps ({cfg['steps']})")
+    if cfg["recovery_steps"] > cfg["steps"]:
+        raise ValueError(f"--recovery-steps ({cfg['recovery_steps']}) must be <= --steps ({cfg['steps']})")
     if not (math.isfinite(cfg["warm_from"]) and 0 <= cfg["warm_from"] < 1):
         raise ValueError(f"--warm-from must be in [0, 1), got {cfg['warm_from']}")
     if not (math.isfinite(cfg["margin"]) and cfg["margin"] >= 0):
@@ -120,11 +136,14 @@ def settings(args) -> dict:
     return cfg
 
 
-def planners(cfg: dict) -> dict:
-    """The method of each closed-loop row, at the run's budget."""
+def planners(cfg: dict, first: bool = False) -> dict:
+    """The method of each closed-loop row, at the run's replan budget (``first``: the first plan's)."""
     from ebmbd.methods import CEM, MPPI
 
-    budget = dict(num_samples=cfg["samples"], num_steps=cfg["steps"])
+    if first:
+        budget = dict(num_samples=cfg["first_samples"], num_steps=cfg["first_steps"])
+    else:
+        budget = dict(num_samples=cfg["samples"], num_steps=cfg["steps"])
     if cfg["task"] == "uvms":
         from ebmbd.envs import uvms
 
@@ -183,9 +202,12 @@ def controller(cfg: dict, name: str, task):
     from ebmbd.mpc import Controller
 
     method = planners(cfg)[name]
+    first = planners(cfg, first=True)[name]
     return Controller(
         task,
         method,
+        initial_method=None if first == method else first,
+        recovery_steps=cfg["recovery_steps"],
         replan_every=cfg["replan_every"],
         warm_steps=cfg["warm_steps"],
         warm_from=cfg.get("warm_from", 0.5),

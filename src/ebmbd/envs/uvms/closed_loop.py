@@ -179,6 +179,9 @@ class Task:
     def decision_shape(self):
         return self.base.decision_shape
 
+    #: the shield checks one plan as a batch of one rollout (its evaluation costs per row)
+    check_rows = 1
+
     @property
     def cache_key(self):
         return ("uvms", self.horizon, self.margin, self.margin_ramp, id(self.rollout))
