@@ -461,6 +461,9 @@ class Controller:
 
     def _make(self, which: str) -> Callable:
         task = self
+        # plans are checked as a batch of the solves' shape, whose evaluators are compiled already,
+        # unless the task says a smaller batch costs less (``check_rows``: it pays per row)
+        check_rows = getattr(self.task, "check_rows", None) or self.method.num_samples
         if which == "first":
             method = self.initial_method or self.method
 
@@ -488,7 +491,7 @@ class Controller:
                 k1, k2 = jax.random.split(key)
                 recovery = task._recovery(base, plan)
                 restored = _run_reverse_process(Restoration(problem), recovery, k1)["decision"]
-                rows = (base.num_samples, *plan.shape)
+                rows = (check_rows, *plan.shape)
                 if not isinstance(base, MBD | MPPI | CEM):
                     g = aggregate_margin(problem.evaluate(jnp.broadcast_to(restored, rows)).constraints)[0]
                     return {"decision": restored, "margin": g}
@@ -503,9 +506,7 @@ class Controller:
                 return {"decision": decision, "margin": jnp.where(take, g_p, g_r)}
 
         else:  # "check": the model margin and cost of one plan from the measured state
-            # the batch shape of the solves, whose evaluators are compiled already, unless the task
-            # says a smaller batch costs less (``check_rows``: its evaluation is cheaper per row)
-            rows = getattr(self.task, "check_rows", None) or self.method.num_samples
+            rows = check_rows
 
             def go(params, plan, key):
                 ev = task._problem(params).evaluate(jnp.broadcast_to(plan, (rows, *plan.shape)))
