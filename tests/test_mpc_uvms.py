@@ -48,3 +48,32 @@ def test_plant_current_gains_and_noise():
     assert drift @ plant.current > 0.01 * 0.1  # the current carries the vehicle along
     q, _ = plant.measure()
     assert not np.allclose(q, plant.state()) and np.isclose(np.linalg.norm(q[3:7]), 1.0)
+
+
+def test_rollouts_in_a_current_match_the_plant_in_that_current():
+    prob, u, _, _ = _reference()
+    plant = closed_loop.Plant(current=0.1, gust=0.0, gain_error=0.0, qpos_noise=0.0, qvel_noise=0.0, seed=1)
+    ro = closed_loop.StateRollout(prob.info["model"], nthread=1)
+    s0 = ro.state_of(plant.data.qpos.copy(), plant.data.qvel.copy())
+    _, qpos = ro.host(s0, u[:1], True, wind=plant.current)
+    _, still = ro.host(s0, u[:1], True)
+    for t in range(u.shape[1]):
+        plant.step(u[0, t])
+    np.testing.assert_allclose(plant.state(), qpos[0, -1], atol=1e-9)
+    assert np.linalg.norm(still[0, -1, :3] - qpos[0, -1, :3]) > 1e-5  # still water is another model
+
+
+def test_the_current_estimate_approaches_the_true_current():
+    task = closed_loop.Task(horizon=5, estimate_current=True, nthread=1)
+    rng = np.random.default_rng(0)
+    for seed in (0, 1):
+        plant = closed_loop.Plant(current=0.1, gust=0.0, gain_error=0.0, seed=seed)
+        task.reset()
+        for t in range(91):
+            if t % 10 == 0:
+                wind = task.params(plant.measure(), t)["wind"]
+            action = np.zeros(uvms.ACTION_DIM)
+            action[:8] = rng.uniform(-10, 10, 8)
+            plant.step(action)
+            task.observe(action)
+        assert np.linalg.norm(wind - plant.current) < 0.04, (wind, plant.current)

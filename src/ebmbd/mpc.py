@@ -8,6 +8,9 @@ state) and a method, and replans every ``replan_every`` control steps:
   ``task.problem(params)`` builds the problem from them and is called inside
   ``jax.jit`` (``params`` may be tracers), so one compilation serves every replan;
   ``task.action(decision_row)`` maps one row y_t of a plan to the physical action u_t.
+  Optional: ``task.reset()``, called when an episode starts, and ``task.observe(action)``,
+  called with every action applied, for a task that estimates a disturbance from what it
+  measures (the UVMS task's current).
 * **Warm start.** The plan being executed is shifted by the steps elapsed since it
   was made (the tail padded by repeating its last row, or with zeros). The reverse
   process then starts from a partial noise level instead of pure noise: it runs
@@ -568,6 +571,9 @@ class Controller:
         if not _is_positive_int(steps):
             raise ValueError(f"steps must be a positive integer, got {steps!r}")
         base_key = jax.random.PRNGKey(int(seed))
+        reset, observe = getattr(self.task, "reset", None), getattr(self.task, "observe", None)
+        if reset is not None:
+            reset()
         shape = tuple(self.task.decision_shape)
         zero = np.zeros(shape, np.float32)
         params = self.task.params(plant.measure(), 0)
@@ -662,6 +668,8 @@ class Controller:
             states.append(state)
             clear.append(c)
             plant.step(action)
+            if observe is not None:
+                observe(action)
             if progress is not None:
                 progress(t)
         loop_wall = time.perf_counter() - t_loop

@@ -66,6 +66,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--first-samples", type=int, default=None, help="samples of the first plan (uvms 128, 2d 256)"
     )
     p.add_argument("--first-steps", type=int, default=None, help="steps of the first plan (uvms 60, 2d 100)")
+    p.add_argument(
+        "--estimate-current",
+        type=int,
+        default=None,
+        help="uvms: 1 plans in the estimated current, 0 in still water",
+    )
     p.add_argument("--realtime", action="store_true", help="delay plans by their wall time")
 
 
@@ -82,6 +88,7 @@ DEFAULTS = {
         recovery_steps=60,
         first_samples=128,
         first_steps=60,
+        estimate_current=1,
     ),
     "2d": dict(
         replan_every=2,
@@ -173,7 +180,7 @@ def make_task(cfg: dict, seed: int):
     if cfg["task"] == "uvms":
         from ebmbd.envs.uvms import closed_loop
 
-        task = _uvms_task(cfg["horizon"], cfg["margin"], ramp)
+        task = _uvms_task(cfg["horizon"], cfg["margin"], ramp, bool(cfg["estimate_current"]))
         plant = closed_loop.Plant(current=cfg["current"], gain_error=cfg["gain_error"], seed=seed)
         return task, plant
     from ebmbd.envs import moving2d
@@ -188,13 +195,15 @@ def make_task(cfg: dict, seed: int):
 _UVMS_TASKS: dict = {}
 
 
-def _uvms_task(horizon, margin, ramp):
+def _uvms_task(horizon, margin, ramp, estimate):
     """One UVMS task per configuration and process (its rollout pool is reused by every episode)."""
     from ebmbd.envs.uvms import closed_loop
 
-    key = (horizon, margin, ramp)
+    key = (horizon, margin, ramp, estimate)
     if key not in _UVMS_TASKS:
-        _UVMS_TASKS[key] = closed_loop.Task(horizon=horizon, margin=margin, margin_ramp=ramp)
+        _UVMS_TASKS[key] = closed_loop.Task(
+            horizon=horizon, margin=margin, margin_ramp=ramp, estimate_current=estimate
+        )
     return _UVMS_TASKS[key]
 
 

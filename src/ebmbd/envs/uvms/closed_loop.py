@@ -8,6 +8,10 @@
   replan. With ``margin`` δ > 0 the constraint is tightened along the plan:
   g_k(x_j) - δ_j >= 0 with δ_j = δ · min(1, j / ``margin_ramp``) (δ₀ = 0: the
   measured state cannot be changed).
+  With ``estimate_current`` the task also estimates the water current from what it
+  measures (offset-free MPC): the model's rollouts then run in the estimated current
+  ŵ (MuJoCo's ``opt.wind``, the same fluid model the plant uses, see
+  :class:`CurrentEstimate`). Without it the model assumes still water.
 * :class:`Plant`: the same MuJoCo model with what the planner does not know: a water
   current through MuJoCo's fluid model (``opt.wind``, the velocity of the medium: a
   constant horizontal velocity of ``current`` m/s in a seeded heading plus slow
@@ -20,6 +24,7 @@
 from __future__ import annotations
 
 import contextlib
+import copy
 import os
 import threading
 import weakref
@@ -47,7 +52,7 @@ class StateRollout:
     """Batch rollouts of ``model`` from a given full physics state (native ``mujoco.rollout``)."""
 
     def __init__(self, model: mujoco.MjModel, nthread: int | None = None):
-        self.model = model
+        self.model = copy.copy(model)  # its ``opt.wind`` is set per call
         self.nthread = nthread or os.cpu_count() or 1
         self._datas = [mujoco.MjData(model) for _ in range(self.nthread)]
         self._pool = mj_rollout.Rollout(nthread=self.nthread)
@@ -65,8 +70,10 @@ class StateRollout:
         mujoco.mj_getState(self.model, data, s, _SPEC)
         return s
 
-    def host(self, state0: np.ndarray, controls: np.ndarray, with_qpos: bool):
-        """sensordata (B, H+1, ns) and qpos (B, H+1, nq) of x_0..x_H from ``state0`` (state_size,)."""
+    def host(self, state0: np.ndarray, controls: np.ndarray, with_qpos: bool, wind=None):
+        """sensordata (B, H+1, ns) and qpos (B, H+1, nq) of x_0..x_H from ``state0`` (state_size,).
+
+        ``wind``: the medium's velocity (3,) m/s during the rollouts (None: still water)."""
         m = self.model
         controls = np.asarray(controls, np.float64)
         b, h, _ = controls.shape
@@ -76,6 +83,7 @@ class StateRollout:
         state = np.empty((b, h + 1, self.state_size))
         sens = np.empty((b, h + 1, m.nsensordata))
         with self._lock:
+            m.opt.wind[:] = 0.0 if wind is None else np.asarray(wind, np.float64)
             self._pool.rollout(
                 m,
                 self._datas,
@@ -109,6 +117,7 @@ class ClosedLoopProblem:
     state0: object
     rollout: StateRollout
     scorer: object
+    wind: object = None
 
     @property
     def decision_shape(self):
@@ -123,13 +132,14 @@ class ClosedLoopProblem:
         dt = u.dtype
         shapes = (jax.ShapeDtypeStruct((n,), dt), jax.ShapeDtypeStruct((n, 4), dt))
 
-        def host(s0, controls):
+        def host(s0, wind, controls):
             controls = np.asarray(controls)
-            (sens,) = self.rollout.host(np.asarray(s0), controls, False)
+            (sens,) = self.rollout.host(np.asarray(s0), controls, False, np.asarray(wind))
             cost, cons = self.scorer(sens.astype(np.float32), controls.astype(np.float32))
             return np.asarray(cost, dt), np.asarray(cons, dt)
 
-        cost, cons = jax.pure_callback(host, shapes, self.state0, u, vmap_method="sequential")
+        wind = jnp.zeros(3, dt) if self.wind is None else self.wind
+        cost, cons = jax.pure_callback(host, shapes, self.state0, wind, u, vmap_method="sequential")
         return Evaluation(cost, cons)
 
     def outputs(self, decision):
@@ -144,15 +154,21 @@ class Task:
         horizon: H, control steps of every plan.
         margin, margin_ramp: the constraint tightening δ (m) and its ramp (steps).
         nthread: rollout threads.
+        estimate_current: estimate the current from the measurements (:class:`CurrentEstimate`)
+            and plan in it; False: plan in still water.
+        estimate_window: control steps of measurements the estimate fits.
     """
 
     horizon: int = 100
     margin: float = 0.0
     margin_ramp: int = 1
     nthread: int | None = None
+    estimate_current: bool = False
+    estimate_window: int = 30
     base: uvms.UVMSProblem = field(init=False)
     rollout: StateRollout = field(init=False)
     scorer: object = field(init=False)
+    estimate: CurrentEstimate | None = field(init=False, default=None)
 
     def __post_init__(self):
         if not (np.isfinite(self.margin) and self.margin >= 0):
@@ -174,6 +190,8 @@ class Task:
             return cost, jnp.min(clear, axis=-2)
 
         self.scorer = jax.jit(score)
+        if self.estimate_current:
+            self.estimate = CurrentEstimate(self.rollout, window=self.estimate_window)
 
     @property
     def decision_shape(self):
@@ -186,16 +204,101 @@ class Task:
     def cache_key(self):
         return ("uvms", self.horizon, self.margin, self.margin_ramp, id(self.rollout))
 
+    def reset(self) -> None:
+        """Forget the measurements and actions of an earlier episode (the controller calls it)."""
+        if self.estimate is not None:
+            self.estimate.reset()
+
+    def observe(self, action) -> None:
+        """The action applied at the next control step (the controller calls it every step)."""
+        if self.estimate is not None:
+            self.estimate.observe(action)
+
     def params(self, measurement, t):
         qpos, qvel = measurement
-        return {"state0": self.rollout.state_of(qpos, qvel).astype(np.float32)}
+        s0 = self.rollout.state_of(qpos, qvel)
+        wind = np.zeros(3) if self.estimate is None else self.estimate.update(s0, qpos, qvel, t)
+        return {"state0": s0.astype(np.float32), "wind": np.asarray(wind, np.float32)}
 
     def problem(self, params) -> ClosedLoopProblem:
-        return ClosedLoopProblem(self.base, params["state0"], self.rollout, self.scorer)
+        return ClosedLoopProblem(self.base, params["state0"], self.rollout, self.scorer, params.get("wind"))
 
     def action(self, row) -> np.ndarray:
         b = self.base
         return np.clip(np.asarray(row, np.float64) / b.action_scale, b.ctrl_low, b.ctrl_high)
+
+
+class CurrentEstimate:
+    """A moving-horizon estimate ŵ of the water current (the medium's velocity, m/s).
+
+    At each replan the model's state s from the measurement ``window`` control steps
+    ago (or the oldest one of the episode) is rolled out through the actions applied
+    since, in a current w. The estimate is the w that best explains the measured
+    position and velocity of the vehicle now: one Gauss-Newton step from ŵ on the
+    residual r(w) = y_measured - y(w), y = (vehicle position, linear velocity), each
+    weighted by the inverse of its noise (σ_p, σ_v), with the Jacobian by forward
+    differences (three more rollouts of the window) and a Levenberg damping toward the
+    current ŵ. ŵ then moves a fraction ``gain`` of the way to the fit, and its norm is
+    capped at ``max_speed``. It absorbs whatever else the model gets wrong about the
+    vehicle's translation (thrust errors, gusts), as offset-free MPC's disturbance does.
+    """
+
+    def __init__(
+        self,
+        rollout: StateRollout,
+        window: int = 30,
+        gain: float = 0.5,
+        sigma_p: float = 0.003,
+        sigma_v: float = 0.015,
+        damping: float = 1.0,
+        max_speed: float = 1.0,
+    ):
+        self.rollout, self.window, self.gain = rollout, int(window), float(gain)
+        self.weights = np.array([1 / sigma_p] * 3 + [1 / sigma_v] * 3)
+        self.damping, self.max_speed = float(damping), float(max_speed)
+        self._data = mujoco.MjData(rollout.model)
+        self.reset()
+
+    def reset(self) -> None:
+        self.wind = np.zeros(3)
+        self._actions: list = []
+        self._states: list = []  # (t, model state) of the measurements
+
+    def observe(self, action) -> None:
+        self._actions.append(np.asarray(action, np.float64).copy())
+
+    def _predict(self, s0: np.ndarray, actions: list, wind: np.ndarray) -> np.ndarray:
+        m, d = self.rollout.model, self._data
+        with self.rollout._lock:
+            m.opt.wind[:] = wind
+            mujoco.mj_setState(m, d, s0, _SPEC)
+            for a in actions:
+                d.ctrl[:] = a
+                mujoco.mj_step(m, d)
+            return np.concatenate([d.qpos[:3], d.qvel[:3]])
+
+    def update(self, s_now: np.ndarray, qpos, qvel, t: int) -> np.ndarray:
+        """Fit ŵ to the measurement (qpos, qvel) at step t, whose model state is ``s_now``."""
+        past = [(k, s) for k, s in self._states if t - k <= self.window and k < t]
+        self._states = [*past, (t, s_now)]
+        if not past or len(self._actions) < t:
+            return self.wind.copy()
+        k0, s0 = past[0]
+        actions = self._actions[k0:t]
+        y = np.concatenate([np.asarray(qpos)[:3], np.asarray(qvel)[:3]])
+        base = self._predict(s0, actions, self.wind)
+        h = 0.02
+        jac = np.stack(
+            [(self._predict(s0, actions, self.wind + h * e) - base) / h for e in np.eye(3)], axis=1
+        )
+        wj, wr = jac * self.weights[:, None], (y - base) * self.weights
+        step = np.linalg.solve(wj.T @ wj + self.damping * np.eye(3), wj.T @ wr)
+        wind = self.wind + self.gain * step
+        speed = float(np.linalg.norm(wind))
+        if speed > self.max_speed:
+            wind *= self.max_speed / speed
+        self.wind = wind
+        return wind.copy()
 
 
 _CHECKS: list = []
@@ -295,4 +398,4 @@ class Plant:
         mujoco.mj_forward(self.model, self.data)  # sensors of the new state
 
 
-__all__ = ["Task", "Plant", "ClosedLoopProblem", "StateRollout"]
+__all__ = ["Task", "Plant", "ClosedLoopProblem", "StateRollout", "CurrentEstimate"]
