@@ -120,6 +120,34 @@ def test_backup_is_used_when_a_replan_is_infeasible_and_the_state_stays_feasible
     assert ticks[4].status == "plan" and np.all(np.isnan(ticks[4].action))
 
 
+@dataclass(frozen=True)
+class _Hold(_Crash):
+    """A planner that always returns the zero plan (hold still): feasible in free space, but costly."""
+
+    name: ClassVar[str] = "hold"
+
+    def init(self, shape, key):
+        return jnp.zeros(shape)
+
+
+def test_keep_better_keeps_a_cheaper_executed_plan():
+    sc = moving2d.scene(0, num_moving=2)
+    task = moving2d.Task(sc, horizon=HORIZON)
+    first = ebmbd.EBMBD(num_samples=128, num_steps=60, temperature=0.01)
+    runs = {}
+    for keep in (True, False):
+        ctl = Controller(task, _Hold(num_samples=4, num_steps=2), replan_every=4, initial_method=first)
+        ctl.keep_better = keep
+        runs[keep] = ctl.run(moving2d.Plant(sc), 24, seed=0)
+    kept = [t.status for t in runs[True].ticks if t.t > 0 and t.t % 4 == 0]
+    assert kept == ["kept"] * 5 and runs[True].backups == 0
+    assert [t.status for t in runs[False].ticks if t.t == 4] == ["plan"]
+    assert np.allclose(runs[False].states[-1], runs[False].states[5])  # it held still from step 4
+    distance = {k: np.linalg.norm(ep.states[-1] - sc.target) for k, ep in runs.items()}
+    assert distance[True] < distance[False]
+    assert runs[True].min_clearance >= 0
+
+
 def test_restoration_penalises_every_violating_entry_and_keeps_every_sample_alive():
     sc = moving2d.scene(0, num_moving=2)
     problem = moving2d.Task(sc, horizon=6, margin=0.1, margin_ramp=2).problem(

@@ -32,6 +32,9 @@ state) and a method, and replans every ``replan_every`` control steps:
   its plan) proposes a third plan; the one with the largest margin is executed, and
   the tick's status says ``restored`` if it is feasible, ``unsafe`` if none is. An
   infeasible first plan is restored the same way, at rest.
+  With ``keep_better`` a feasible new plan must also cost less than the backup from the
+  measured state, so that a poor warm replan cannot undo the progress of the plan it
+  replaces (the backup is kept, status ``kept``).
 * **Tick log.** One :class:`Tick` per control step: state, action, min clearance of
   the plant, barrier offset c at the replan's first step, solve time, whether the
   backup was used, status.
@@ -288,7 +291,9 @@ class Tick:
         backup_used: the executed plan is the backup, a new plan having been infeasible.
         status: ``"plan"`` (a replan adopted), ``"backup"``, ``"restored"`` (neither was
             feasible, the restoration's plan is), ``"unsafe"`` (no plan feasible from the
-            measurement), ``"follow"`` (no replan this tick).
+            measurement), ``"kept"`` (the new plan was feasible but cost more than the
+            executed plan's remainder, which stays: ``keep_better``), ``"follow"`` (no
+            replan this tick).
         margin: model margin of the executed plan when it was checked last.
     """
 
@@ -369,6 +374,10 @@ class Controller:
             the task warm from its plan (``warm_steps``, or S when None; skipped for
             methods ``warm_start`` does not support), and execute the candidate with the
             largest margin. False: the larger margin of the new plan and the backup.
+        keep_better: with the shield, a feasible new plan replaces the executed one only if
+            it also costs less from the measured state than the executed plan's remainder
+            (the backup, rechecked: status ``kept`` when the backup stays); False adopts
+            every feasible new plan.
         recovery_steps: reverse steps of the solves made inside the loop other than warm
             replans: a cold replan while no feasible plan is held, and the restoration's
             solve from noise. None: the method's S (a full cold solve). k < S runs k steps
@@ -393,6 +402,7 @@ class Controller:
     tighten: float = 0.0
     restore: bool = True
     recovery_steps: int | None = None
+    keep_better: bool = False
 
     def __post_init__(self):
         if not isinstance(self.method, Method):
@@ -618,7 +628,9 @@ class Controller:
                 new_off = new.get("offset0", 0.0)
                 use_backup = False
                 if self.shield and not (bool(new["feasible"]) and new_margin >= 0):
-                    chk, _ = self._solve("check", params, shifted, base_key)
+                    chk, chk_s = self._solve("check", params, shifted, base_key)
+                    solve_s += chk_s
+                    replan_wall += chk_s
                     old_margin = float(chk["margin"])
                     if old_margin >= 0 or old_margin > new_margin:
                         use_backup = True
@@ -641,6 +653,13 @@ class Controller:
                     unsafe += int(new_margin < 0)
                 else:
                     status = "plan"
+                    if self.shield and self.keep_better:  # the executed plan's remainder, if cheaper
+                        chk, chk_s = self._solve("check", params, shifted, base_key)
+                        solve_s += chk_s
+                        replan_wall += chk_s
+                        if float(chk["margin"]) >= 0 and float(chk["cost"]) < float(new["cost"]):
+                            new_plan, new_margin, use_backup = shifted, float(chk["margin"]), True
+                            status = "kept"
                 delay = math.ceil(solve_s / dt) if self.realtime else 0
                 if delay == 0:
                     plan, index, margin, backup_used, offset_c = new_plan, 0, new_margin, use_backup, new_off

@@ -72,6 +72,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="uvms: 1 plans in the estimated current, 0 in still water",
     )
+    p.add_argument(
+        "--keep-better", type=int, default=None, help="uvms: 1 keeps the executed plan when cheaper (shield)"
+    )
     p.add_argument("--realtime", action="store_true", help="delay plans by their wall time")
 
 
@@ -89,6 +92,7 @@ DEFAULTS = {
         first_samples=128,
         first_steps=60,
         estimate_current=1,
+        keep_better=1,
     ),
     "2d": dict(
         replan_every=2,
@@ -217,6 +221,7 @@ def controller(cfg: dict, name: str, task):
         method,
         initial_method=None if first == method else first,
         recovery_steps=cfg["recovery_steps"],
+        keep_better=bool(cfg.get("keep_better", 0)),
         replan_every=cfg["replan_every"],
         warm_steps=cfg["warm_steps"],
         warm_from=cfg.get("warm_from", 0.5),
