@@ -52,15 +52,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gain-error", type=float, default=0.1, help="UVMS: thruster gain error (default 0.1)")
     p.add_argument("--drift", type=float, default=0.02, help="2D: drift per step (default 0.02)")
     p.add_argument("--replan-every", type=int, default=None, help="steps between replans (uvms 10, 2d 2)")
-    p.add_argument("--warm-steps", type=int, default=None, help="steps of a warm replan (uvms 6, 2d 20)")
-    p.add_argument("--samples", type=int, default=None, help="samples per step (uvms 128, 2d 256)")
+    p.add_argument("--warm-steps", type=int, default=None, help="steps of a warm replan (uvms 3, 2d 20)")
+    p.add_argument("--samples", type=int, default=None, help="samples per replan step (uvms 64, 2d 256)")
     p.add_argument("--steps", type=int, default=None, help="reverse steps of a cold solve (uvms 60, 2d 100)")
     p.add_argument("--horizon", type=int, default=None, help="plan horizon H (uvms 100, 2d 40)")
-    p.add_argument("--episode-steps", type=int, default=None, help="steps per episode (uvms 100, 2d 80)")
+    p.add_argument("--episode-steps", type=int, default=None, help="steps per episode (uvms 150, 2d 80)")
     p.add_argument("--margin", type=float, default=None, help="tightening δ (uvms 0.005 m, 2d 0.1)")
     p.add_argument("--warm-from", type=float, default=None, help="progress a warm replan starts at (0.5)")
     p.add_argument(
-        "--recovery-steps", type=int, default=None, help="steps of in-loop cold solves (uvms 6, 2d 100)"
+        "--recovery-steps", type=int, default=None, help="steps of in-loop cold solves (uvms 3, 2d 100)"
     )
     p.add_argument(
         "--first-samples", type=int, default=None, help="samples of the first plan (uvms 128, 2d 256)"
@@ -81,14 +81,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 DEFAULTS = {
     "uvms": dict(
         replan_every=10,
-        warm_steps=6,
+        warm_steps=3,
         warm_from=0.5,
-        samples=128,
+        samples=64,
         steps=60,
         horizon=100,
-        episode_steps=100,
+        episode_steps=150,
         margin=0.005,
-        recovery_steps=60,
+        recovery_steps=3,
         first_samples=128,
         first_steps=60,
         estimate_current=1,
