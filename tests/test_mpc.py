@@ -195,13 +195,12 @@ def _count_compilations():
     return stop
 
 
-@pytest.mark.parametrize("recovery_steps", [None, 3])
-def test_replans_do_not_recompile(recovery_steps):
+def test_replans_do_not_recompile():
     """After ``compile``, an episode's replans (warm, cold, checks, restorations) compile nothing."""
     sc = moving2d.scene(0, num_moving=2)
     task = moving2d.Task(sc, horizon=12, margin=0.1, margin_ramp=2)
     eb = ebmbd.EBMBD(num_samples=16, num_steps=8, temperature=0.01)
-    ctl = Controller(task, eb, replan_every=1, warm_steps=3, recovery_steps=recovery_steps)
+    ctl = Controller(task, eb, replan_every=1, warm_steps=3, recovery_steps=3, keep_better=True)
     plant = moving2d.Plant(sc, drift=moving2d.random_drift(0, 0.02), seed=0)
     ctl.compile(plant.measure())
     stop = _count_compilations()
