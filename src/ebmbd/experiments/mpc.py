@@ -60,12 +60,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--margin", type=float, default=None, help="tightening δ (uvms 0.005 m, 2d 0.1)")
     p.add_argument("--warm-from", type=float, default=None, help="progress a warm replan starts at (0.5)")
     p.add_argument(
-        "--recovery-steps", type=int, default=None, help="steps of in-loop cold solves (uvms 3, 2d 100)"
+        "--recovery-steps", type=int, default=None, help="steps of in-loop cold solves (uvms 3, 2d --steps)"
     )
     p.add_argument(
-        "--first-samples", type=int, default=None, help="samples of the first plan (uvms 128, 2d 256)"
+        "--first-samples", type=int, default=None, help="samples of the first plan (uvms 128, 2d --samples)"
     )
-    p.add_argument("--first-steps", type=int, default=None, help="steps of the first plan (uvms 60, 2d 100)")
+    p.add_argument(
+        "--first-steps", type=int, default=None, help="steps of the first plan (uvms 60, 2d --steps)"
+    )
     p.add_argument(
         "--estimate-current",
         type=int,
@@ -103,9 +105,9 @@ DEFAULTS = {
         horizon=40,
         episode_steps=80,
         margin=0.1,
-        recovery_steps=100,
-        first_samples=256,
-        first_steps=100,
+        recovery_steps=None,  # None: the cold solve's --steps
+        first_samples=None,  # None: --samples
+        first_steps=None,  # None: --steps
     ),
 }
 # the tightening δ_j = δ min(1, j / ramp) must exceed the drift that can accumulate
@@ -121,6 +123,9 @@ def settings(args) -> dict:
         v = getattr(args, k, None)
         if v is not None:
             cfg[k] = v
+    for k, like in (("recovery_steps", "steps"), ("first_samples", "samples"), ("first_steps", "steps")):
+        if cfg[k] is None:
+            cfg[k] = cfg[like]
     ints = ("replan_every", "warm_steps", "samples", "steps", "horizon", "episode_steps")
     for k in (*ints, "recovery_steps", "first_samples", "first_steps"):
         if isinstance(cfg[k], bool) or not isinstance(cfg[k], int) or cfg[k] < 1:
