@@ -8,6 +8,9 @@ state) and a method, and replans every ``replan_every`` control steps:
   ``task.problem(params)`` builds the problem from them and is called inside
   ``jax.jit`` (``params`` may be tracers), so one compilation serves every replan;
   ``task.action(decision_row)`` maps one row y_t of a plan to the physical action u_t.
+  Optional: ``task.reset()``, called when an episode starts, and ``task.observe(action)``,
+  called with every action applied, for a task that estimates a disturbance from what it
+  measures (the UVMS task's current).
 * **Warm start.** The plan being executed is shifted by the steps elapsed since it
   was made (the tail padded by repeating its last row, or with zeros). The reverse
   process then starts from a partial noise level instead of pure noise: it runs
@@ -29,6 +32,9 @@ state) and a method, and replans every ``replan_every`` control steps:
   its plan) proposes a third plan; the one with the largest margin is executed, and
   the tick's status says ``restored`` if it is feasible, ``unsafe`` if none is. An
   infeasible first plan is restored the same way, at rest.
+  With ``keep_better`` a feasible new plan must also cost less than the backup from the
+  measured state, so that a poor warm replan cannot undo the progress of the plan it
+  replaces (the backup is kept, status ``kept``).
 * **Tick log.** One :class:`Tick` per control step: state, action, min clearance of
   the plant, barrier offset c at the replan's first step, solve time, whether the
   backup was used, status.
@@ -285,7 +291,9 @@ class Tick:
         backup_used: the executed plan is the backup, a new plan having been infeasible.
         status: ``"plan"`` (a replan adopted), ``"backup"``, ``"restored"`` (neither was
             feasible, the restoration's plan is), ``"unsafe"`` (no plan feasible from the
-            measurement), ``"follow"`` (no replan this tick).
+            measurement), ``"kept"`` (the new plan was feasible but cost more than the
+            executed plan's remainder, which stays: ``keep_better``), ``"follow"`` (no
+            replan this tick).
         margin: model margin of the executed plan when it was checked last.
     """
 
@@ -366,6 +374,15 @@ class Controller:
             the task warm from its plan (``warm_steps``, or S when None; skipped for
             methods ``warm_start`` does not support), and execute the candidate with the
             largest margin. False: the larger margin of the new plan and the backup.
+        keep_better: with the shield, a feasible new plan replaces the executed one only if
+            it also costs less from the measured state than the executed plan's remainder
+            (the backup, rechecked: status ``kept`` when the backup stays); False adopts
+            every feasible new plan.
+        recovery_steps: reverse steps of the solves made inside the loop other than warm
+            replans: a cold replan while no feasible plan is held, and the restoration's
+            solve from noise. None: the method's S (a full cold solve). k < S runs k steps
+            spread over the whole schedule, from noise (:func:`warm_start` from a zero plan
+            at progress 0, forward-noised): a real-time loop bounds its recoveries so.
 
     Compiled pieces are cached per ``task.cache_key`` (or the task's id when it has
     none): tasks with equal keys must build problems of the same structure, differing
@@ -384,6 +401,8 @@ class Controller:
     open_loop: bool = False
     tighten: float = 0.0
     restore: bool = True
+    recovery_steps: int | None = None
+    keep_better: bool = False
 
     def __post_init__(self):
         if not isinstance(self.method, Method):
@@ -402,6 +421,21 @@ class Controller:
                 raise ValueError(
                     f"warm_steps must be <= method.num_steps ({self.method.num_steps}), got {self.warm_steps}"
                 )
+        if self.recovery_steps is not None:
+            if not _is_positive_int(self.recovery_steps):
+                raise ValueError(
+                    f"recovery_steps must be a positive integer or None, got {self.recovery_steps!r}"
+                )
+            if not isinstance(self.method, MBD | MPPI | CEM):
+                raise TypeError(
+                    "recovery_steps needs an MBD, EBMBD, MPPI or CEM method, got "
+                    + type(self.method).__name__
+                )
+            if self.recovery_steps > self.method.num_steps:
+                raise ValueError(
+                    f"recovery_steps must be <= method.num_steps ({self.method.num_steps}), "
+                    f"got {self.recovery_steps}"
+                )
         if not (np.isfinite(self.tighten) and self.tighten >= 0):
             raise ValueError(f"tighten must be a finite number >= 0, got {self.tighten!r}")
         if self.warm_from is not None and not (
@@ -418,10 +452,19 @@ class Controller:
 
     def _solver(self, which: str) -> Callable:
         task_key = getattr(self.task, "cache_key", None) or ("id", id(self.task))
-        if which == "first" and self.initial_method in (None, self.method):
+        if which == "first" and self.initial_method in (None, self.method) and self.recovery_steps is None:
             which = "cold"  # the same computation
         method = (self.initial_method or self.method) if which == "first" else self.method
-        key = (type(self.task), task_key, which, method, self.warm_steps, self.warm_from, self.tighten)
+        key = (
+            type(self.task),
+            task_key,
+            which,
+            method,
+            self.warm_steps,
+            self.warm_from,
+            self.tighten,
+            self.recovery_steps,
+        )
         hit = _COMPILED.get(key)
         if hit is not None and (task_key[0] != "id" or hit[0] is self.task):
             return hit[1]
@@ -431,6 +474,9 @@ class Controller:
 
     def _make(self, which: str) -> Callable:
         task = self
+        # plans are checked as a batch of the solves' shape, whose evaluators are compiled already,
+        # unless the task says a smaller batch costs less (``check_rows``: it pays per row)
+        check_rows = getattr(self.task, "check_rows", None) or self.method.num_samples
         if which == "first":
             method = self.initial_method or self.method
 
@@ -447,7 +493,7 @@ class Controller:
             method = self.method
 
             def go(params, plan, key):
-                return _run_reverse_process(task._problem(params), method, key)
+                return _run_reverse_process(task._problem(params), task._recovery(method, plan), key)
 
         elif which == "restore":  # restoration from noise, then a warm solve of the task from its plan
             # (``plan`` is unused: a restoration from a plan that failed stays in its basin)
@@ -456,8 +502,9 @@ class Controller:
             def go(params, plan, key):
                 problem = task._problem(params)
                 k1, k2 = jax.random.split(key)
-                restored = _run_reverse_process(Restoration(problem), base, k1)["decision"]
-                rows = (base.num_samples, *plan.shape)
+                recovery = task._recovery(base, plan)
+                restored = _run_reverse_process(Restoration(problem), recovery, k1)["decision"]
+                rows = (check_rows, *plan.shape)
                 if not isinstance(base, MBD | MPPI | CEM):
                     g = aggregate_margin(problem.evaluate(jnp.broadcast_to(restored, rows)).constraints)[0]
                     return {"decision": restored, "margin": g}
@@ -472,13 +519,19 @@ class Controller:
                 return {"decision": decision, "margin": jnp.where(take, g_p, g_r)}
 
         else:  # "check": the model margin and cost of one plan from the measured state
-            rows = self.method.num_samples  # the batch shape of the solves: evaluators compiled for it serve
+            rows = check_rows
 
             def go(params, plan, key):
                 ev = task._problem(params).evaluate(jnp.broadcast_to(plan, (rows, *plan.shape)))
                 return {"margin": aggregate_margin(ev.constraints)[0], "cost": ev.cost[0]}
 
         return jax.jit(go)
+
+    def _recovery(self, method: Method, plan) -> Method:
+        """``method`` itself (S steps from noise), or its ``recovery_steps`` spread over the schedule."""
+        if self.recovery_steps is None or self.recovery_steps >= method.num_steps:
+            return method
+        return warm_start(method, jnp.zeros_like(plan), self.recovery_steps, 0.0, renoise=True)
 
     def _solve(self, which, params, plan, key):
         t0 = time.perf_counter()
@@ -502,10 +555,11 @@ class Controller:
             return m.num_samples * m.num_steps
         if which == "warm":
             return self.method.num_samples * int(self.warm_steps)
+        cold = min(self.recovery_steps or self.method.num_steps, self.method.num_steps)
         if which == "restore":
             polish = int(self.warm_steps or self.method.num_steps) if self._polishes else 0
-            return self.method.num_samples * (self.method.num_steps + polish)
-        return self.method.num_samples * self.method.num_steps
+            return self.method.num_samples * (cold + polish)
+        return self.method.num_samples * cold
 
     def compile(self, measurement) -> None:
         """Compile every piece on ``measurement`` (so the episode's timings exclude compilation)."""
@@ -515,8 +569,11 @@ class Controller:
         pieces = ("first", "check") + (("warm",) if self.warm_steps and not self.open_loop else ())
         if self.shield and self.restore:
             pieces += ("restore",)
-        for which in pieces:
+        if not self.open_loop:
+            pieces += ("cold",)  # a replan while no feasible plan is held
+        for which in dict.fromkeys(pieces):
             self._solve(which, params, plan, key)
+        jax.block_until_ready(jax.random.fold_in(key, 1))  # the loop's per-tick keys
 
     # -- the loop -------------------------------------------------------------
     def run(self, plant, steps: int, seed: int = 0, progress: Callable | None = None) -> Episode:
@@ -524,6 +581,9 @@ class Controller:
         if not _is_positive_int(steps):
             raise ValueError(f"steps must be a positive integer, got {steps!r}")
         base_key = jax.random.PRNGKey(int(seed))
+        reset, observe = getattr(self.task, "reset", None), getattr(self.task, "observe", None)
+        if reset is not None:
+            reset()
         shape = tuple(self.task.decision_shape)
         zero = np.zeros(shape, np.float32)
         params = self.task.params(plant.measure(), 0)
@@ -568,7 +628,9 @@ class Controller:
                 new_off = new.get("offset0", 0.0)
                 use_backup = False
                 if self.shield and not (bool(new["feasible"]) and new_margin >= 0):
-                    chk, _ = self._solve("check", params, shifted, base_key)
+                    chk, chk_s = self._solve("check", params, shifted, base_key)
+                    solve_s += chk_s
+                    replan_wall += chk_s
                     old_margin = float(chk["margin"])
                     if old_margin >= 0 or old_margin > new_margin:
                         use_backup = True
@@ -591,6 +653,13 @@ class Controller:
                     unsafe += int(new_margin < 0)
                 else:
                     status = "plan"
+                    if self.shield and self.keep_better:  # the executed plan's remainder, if cheaper
+                        chk, chk_s = self._solve("check", params, shifted, base_key)
+                        solve_s += chk_s
+                        replan_wall += chk_s
+                        if float(chk["margin"]) >= 0 and float(chk["cost"]) < float(new["cost"]):
+                            new_plan, new_margin, use_backup = shifted, float(chk["margin"]), True
+                            status = "kept"
                 delay = math.ceil(solve_s / dt) if self.realtime else 0
                 if delay == 0:
                     plan, index, margin, backup_used, offset_c = new_plan, 0, new_margin, use_backup, new_off
@@ -618,6 +687,8 @@ class Controller:
             states.append(state)
             clear.append(c)
             plant.step(action)
+            if observe is not None:
+                observe(action)
             if progress is not None:
                 progress(t)
         loop_wall = time.perf_counter() - t_loop

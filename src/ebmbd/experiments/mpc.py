@@ -52,26 +52,49 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gain-error", type=float, default=0.1, help="UVMS: thruster gain error (default 0.1)")
     p.add_argument("--drift", type=float, default=0.02, help="2D: drift per step (default 0.02)")
     p.add_argument("--replan-every", type=int, default=None, help="steps between replans (uvms 10, 2d 2)")
-    p.add_argument("--warm-steps", type=int, default=None, help="steps of a warm replan (uvms 6, 2d 20)")
-    p.add_argument("--samples", type=int, default=None, help="samples per step (uvms 128, 2d 256)")
+    p.add_argument("--warm-steps", type=int, default=None, help="steps of a warm replan (uvms 3, 2d 20)")
+    p.add_argument("--samples", type=int, default=None, help="samples per replan step (uvms 64, 2d 256)")
     p.add_argument("--steps", type=int, default=None, help="reverse steps of a cold solve (uvms 60, 2d 100)")
     p.add_argument("--horizon", type=int, default=None, help="plan horizon H (uvms 100, 2d 40)")
-    p.add_argument("--episode-steps", type=int, default=None, help="steps per episode (uvms 100, 2d 80)")
+    p.add_argument("--episode-steps", type=int, default=None, help="steps per episode (uvms 150, 2d 80)")
     p.add_argument("--margin", type=float, default=None, help="tightening δ (uvms 0.005 m, 2d 0.1)")
     p.add_argument("--warm-from", type=float, default=None, help="progress a warm replan starts at (0.5)")
+    p.add_argument(
+        "--recovery-steps", type=int, default=None, help="steps of in-loop cold solves (uvms 3, 2d --steps)"
+    )
+    p.add_argument(
+        "--first-samples", type=int, default=None, help="samples of the first plan (uvms 128, 2d --samples)"
+    )
+    p.add_argument(
+        "--first-steps", type=int, default=None, help="steps of the first plan (uvms 60, 2d --steps)"
+    )
+    p.add_argument(
+        "--estimate-current",
+        type=int,
+        default=None,
+        help="uvms: 1 plans in the estimated current, 0 in still water",
+    )
+    p.add_argument(
+        "--keep-better", type=int, default=None, help="uvms: 1 keeps the executed plan when cheaper (shield)"
+    )
     p.add_argument("--realtime", action="store_true", help="delay plans by their wall time")
 
 
 DEFAULTS = {
     "uvms": dict(
         replan_every=10,
-        warm_steps=6,
+        warm_steps=3,
         warm_from=0.5,
-        samples=128,
+        samples=64,
         steps=60,
         horizon=100,
-        episode_steps=100,
+        episode_steps=150,
         margin=0.005,
+        recovery_steps=3,
+        first_samples=128,
+        first_steps=60,
+        estimate_current=1,
+        keep_better=1,
     ),
     "2d": dict(
         replan_every=2,
@@ -82,6 +105,9 @@ DEFAULTS = {
         horizon=40,
         episode_steps=80,
         margin=0.1,
+        recovery_steps=None,  # None: the cold solve's --steps
+        first_samples=None,  # None: --samples
+        first_steps=None,  # None: --steps
     ),
 }
 # the tightening δ_j = δ min(1, j / ramp) must exceed the drift that can accumulate
@@ -97,11 +123,17 @@ def settings(args) -> dict:
         v = getattr(args, k, None)
         if v is not None:
             cfg[k] = v
-    for k in ("replan_every", "warm_steps", "samples", "steps", "horizon", "episode_steps"):
+    for k, like in (("recovery_steps", "steps"), ("first_samples", "samples"), ("first_steps", "steps")):
+        if cfg[k] is None:
+            cfg[k] = cfg[like]
+    ints = ("replan_every", "warm_steps", "samples", "steps", "horizon", "episode_steps")
+    for k in (*ints, "recovery_steps", "first_samples", "first_steps"):
         if isinstance(cfg[k], bool) or not isinstance(cfg[k], int) or cfg[k] < 1:
             raise ValueError(f"--{k.replace('_', '-')} must be a positive integer, got {cfg[k]!r}")
     if cfg["warm_steps"] > cfg["steps"]:
         raise ValueError(f"--warm-steps ({cfg['warm_steps']}) must be <= --steps ({cfg['steps']})")
+    if cfg["recovery_steps"] > cfg["steps"]:
+        raise ValueError(f"--recovery-steps ({cfg['recovery_steps']}) must be <= --steps ({cfg['steps']})")
     if not (math.isfinite(cfg["warm_from"]) and 0 <= cfg["warm_from"] < 1):
         raise ValueError(f"--warm-from must be in [0, 1), got {cfg['warm_from']}")
     if not (math.isfinite(cfg["margin"]) and cfg["margin"] >= 0):
@@ -120,11 +152,14 @@ def settings(args) -> dict:
     return cfg
 
 
-def planners(cfg: dict) -> dict:
-    """The method of each closed-loop row, at the run's budget."""
+def planners(cfg: dict, first: bool = False) -> dict:
+    """The method of each closed-loop row, at the run's replan budget (``first``: the first plan's)."""
     from ebmbd.methods import CEM, MPPI
 
-    budget = dict(num_samples=cfg["samples"], num_steps=cfg["steps"])
+    if first:
+        budget = dict(num_samples=cfg["first_samples"], num_steps=cfg["first_steps"])
+    else:
+        budget = dict(num_samples=cfg["samples"], num_steps=cfg["steps"])
     if cfg["task"] == "uvms":
         from ebmbd.envs import uvms
 
@@ -154,7 +189,7 @@ def make_task(cfg: dict, seed: int):
     if cfg["task"] == "uvms":
         from ebmbd.envs.uvms import closed_loop
 
-        task = _uvms_task(cfg["horizon"], cfg["margin"], ramp)
+        task = _uvms_task(cfg["horizon"], cfg["margin"], ramp, bool(cfg["estimate_current"]))
         plant = closed_loop.Plant(current=cfg["current"], gain_error=cfg["gain_error"], seed=seed)
         return task, plant
     from ebmbd.envs import moving2d
@@ -169,13 +204,15 @@ def make_task(cfg: dict, seed: int):
 _UVMS_TASKS: dict = {}
 
 
-def _uvms_task(horizon, margin, ramp):
+def _uvms_task(horizon, margin, ramp, estimate):
     """One UVMS task per configuration and process (its rollout pool is reused by every episode)."""
     from ebmbd.envs.uvms import closed_loop
 
-    key = (horizon, margin, ramp)
+    key = (horizon, margin, ramp, estimate)
     if key not in _UVMS_TASKS:
-        _UVMS_TASKS[key] = closed_loop.Task(horizon=horizon, margin=margin, margin_ramp=ramp)
+        _UVMS_TASKS[key] = closed_loop.Task(
+            horizon=horizon, margin=margin, margin_ramp=ramp, estimate_current=estimate
+        )
     return _UVMS_TASKS[key]
 
 
@@ -183,9 +220,13 @@ def controller(cfg: dict, name: str, task):
     from ebmbd.mpc import Controller
 
     method = planners(cfg)[name]
+    first = planners(cfg, first=True)[name]
     return Controller(
         task,
         method,
+        initial_method=None if first == method else first,
+        recovery_steps=cfg["recovery_steps"],
+        keep_better=bool(cfg.get("keep_better", 0)),
         replan_every=cfg["replan_every"],
         warm_steps=cfg["warm_steps"],
         warm_from=cfg.get("warm_from", 0.5),
