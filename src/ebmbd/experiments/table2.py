@@ -46,10 +46,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int, default=None, help="override diffusion steps (default: Table II's)")
     p.add_argument(
         "--clearance",
-        choices=("analytic", "mujoco"),
+        choices=("analytic", "mujoco", "analytic-generic"),
         default="analytic",
-        help="g: analytic (hand-written UVMS problem, default) or mujoco (ebmbd.MujocoProblem, "
-        "MuJoCo distance sensors)",
+        help="g: analytic (hand-written UVMS problem, default), mujoco (ebmbd.MujocoProblem, "
+        "MuJoCo distance sensors) or analytic-generic (ebmbd.MujocoProblem with the analytic "
+        "clearance as its constraint)",
     )
     p.add_argument("--no-extras", action="store_true", help="skip the iterate figure and the video")
     arguments.add_run_arguments(p)
@@ -98,6 +99,8 @@ def _problem(args):
 
     kwargs = {} if args.horizon is None else {"horizon": args.horizon}
     clearance = getattr(args, "clearance", "analytic")
+    if clearance == "analytic-generic":
+        return uvms.generic_problem(backend=args.backend, clearance="analytic", **kwargs)
     return uvms.problem(backend=args.backend, clearance=clearance, **kwargs)
 
 
