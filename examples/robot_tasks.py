@@ -38,10 +38,12 @@ def report(name: str, res, recheck_model, pairs, per_seed: bool = False) -> dict
     row = {
         "method": name,
         "seeds": len(d),
-        # reached and collision-free (for a problem without the clearance entry, res.success
-        # only says reached)
+        # reached and collision-free: res.success (target reached and, where the problem has the
+        # clearance entry, the solver's g >= 0) and the independent recheck d >= 0
         "success_pct": 100.0 * float(np.mean(np.asarray(res.success) & (d >= 0))),
         "collisions": int(np.sum(d < 0)),
+        # plans the solver itself reports infeasible (g < 0 by its distance sensors)
+        "solver_infeasible": int(np.sum(~np.asarray(res.feasible))),
         "min_distance_m": float(d.min()),
         "mean_final_distance_m": float(np.mean(res.extras["final_distance"])),
         "s_per_solve": float(np.mean(res.runtime_s)),

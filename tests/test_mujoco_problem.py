@@ -10,7 +10,7 @@ import pytest
 
 import ebmbd
 from ebmbd.envs import uvms
-from ebmbd.envs.mujoco_problem import geom_distances
+from ebmbd.envs.mujoco_problem import add_convex_twin, geom_distances
 
 # A small model of our own: a planar two-link arm with a post, a site and a sensor.
 ARM_XML = """
@@ -254,6 +254,46 @@ def test_uvms_generic_clearances_agree_on_random_rollouts(uvms_three):
     np.testing.assert_allclose(g_mj[out], g_hand[out], atol=2e-5)
     np.testing.assert_array_equal(g_mj.min(axis=(1, 2)) >= 0, g_hand.min(axis=(1, 2)) >= 0)
     assert 0 < np.mean(g_hand.min(axis=(1, 2)) >= 0) < 1  # both kinds of rollout are present
+    # Inside contact the capsules' values (measured on the walls' mesh twins) are the analytic
+    # penetration depths too; the hull's may only be deeper (the analytic one is a bound).
+    inside = g_hand < -1e-4
+    assert inside[..., 1:].sum() > 10
+    np.testing.assert_allclose(g_mj[..., 1:][inside[..., 1:]], g_hand[..., 1:][inside[..., 1:]], atol=1e-4)
+    assert np.all(g_mj[..., 0][inside[..., 0]] <= g_hand[..., 0][inside[..., 0]] + 1e-4)
+
+
+def test_convex_twin_measures_a_capsule_inside_a_thin_box():
+    """The mesh twin gives the exact depth of a capsule across a thin box, where MuJoCo's
+    capsule-box function can read it as clear."""
+    spec = mujoco.MjSpec()
+    spec.worldbody.add_geom(name="wall", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.01, 0.22, 0.17])
+    assert add_convex_twin(spec, "wall") == "wall_convex"
+    body = spec.worldbody.add_body(name="c", mocap=True)
+    body.add_geom(name="cap", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.02, 0.09, 0])
+    m = spec.compile()
+    d = mujoco.MjData(m)
+    cap, box, twin = (m.geom(n).id for n in ("cap", "wall", "wall_convex"))
+    from ebmbd.envs.uvms import geometry
+
+    rng = np.random.default_rng(0)
+    wrong_box = 0
+    for _ in range(300):
+        p = rng.uniform([-0.008, -0.2, -0.15], [0.008, 0.2, 0.15])  # the centre inside the wall
+        q = rng.normal(size=4)
+        d.mocap_pos[0], d.mocap_quat[0] = p, q / np.linalg.norm(q)
+        mujoco.mj_kinematics(m, d)
+        ax = d.geom_xmat[cap].reshape(3, 3)[:, 2]
+        seg = geometry.segment_box_distance(
+            jnp.array(p - 0.09 * ax), jnp.array(p + 0.09 * ax), jnp.array([0.01, 0.22, 0.17])
+        )
+        exact = float(seg) - 0.02
+        assert mujoco.mj_geomDistance(m, d, cap, twin, 1.0, None) == pytest.approx(exact, abs=1e-5)
+        wrong_box += mujoco.mj_geomDistance(m, d, cap, box, 1.0, None) >= 0
+    assert wrong_box > 0  # the case the twin is for
+    with pytest.raises(ValueError, match="not a box"):
+        add_convex_twin(spec, "cap")
+    with pytest.raises(ValueError, match="no geom named"):
+        add_convex_twin(spec, "nope")
 
 
 @pytest.mark.slow

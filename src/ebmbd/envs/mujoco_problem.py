@@ -646,4 +646,38 @@ def geom_distances(model: mujoco.MjModel, qpos: np.ndarray, pairs, cutoff: float
     return out
 
 
-__all__ = ["MujocoProblem", "geom_distances"]
+def add_convex_twin(spec: mujoco.MjSpec, geom: str, suffix: str = "_convex") -> str:
+    """Add a mesh copy of the box geom ``geom`` to ``spec`` and return its name (``geom + suffix``).
+
+    The copy has the box's body, pose and shape, no contacts, no mass and no colour. Name it
+    in ``clearance`` instead of the box: MuJoCo measures a pair with a mesh by its general
+    convex collider (GJK, and EPA inside contact), whose value inside contact is the true
+    penetration depth, while its dedicated capsule-box function can report a positive
+    distance for a capsule whose axis lies inside a thin box (a wrong sign for a constraint).
+    Measured in ``docs/mujoco.md`` (``studies/uvms_inside_contact.py``).
+    """
+    g = spec.geom(geom)
+    if g is None:
+        raise ValueError(f"add_convex_twin: no geom named {geom!r} in the spec")
+    if g.type != mujoco.mjtGeom.mjGEOM_BOX:
+        raise ValueError(f"add_convex_twin: geom {geom!r} is a {g.type.name}, not a box")
+    hx, hy, hz = (float(v) for v in g.size[:3])
+    name = geom + suffix
+    corners = [c for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1) for c in (sx * hx, sy * hy, sz * hz)]
+    spec.add_mesh(name=name, uservert=corners)
+    g.parent.add_geom(
+        name=name,
+        type=mujoco.mjtGeom.mjGEOM_MESH,
+        meshname=name,
+        pos=list(g.pos),
+        quat=list(g.quat),
+        contype=0,
+        conaffinity=0,
+        mass=0.0,
+        group=5,
+        rgba=[0, 0, 0, 0],
+    )
+    return name
+
+
+__all__ = ["MujocoProblem", "add_convex_twin", "geom_distances"]

@@ -15,12 +15,19 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from ebmbd.envs.mujoco_problem import MujocoProblem
+from ebmbd.envs.mujoco_problem import MujocoProblem, add_convex_twin
 from ebmbd.envs.uvms import task
 
+# The boxes measured through their mesh twins (``add_convex_twin``): MuJoCo's convex collider
+# gives the true penetration depth inside contact, where its capsule-box function can read a
+# capsule deep in a thin wall as clear.
+CONVEX = ("hull", "shell", *task.WALLS)
+
 # Each constraint entry of the task, as geoms MuJoCo measures: the hull against the box's convex
-# shell (as the analytic g does), each arm capsule against the nine walls.
-CLEARANCE = [("hull", "shell")] + [(c, list(task.WALLS)) for c in task.CAPSULES]
+# shell (as the analytic g does), each arm capsule against the nine walls (their mesh twins).
+CLEARANCE = [("hull_convex", "shell_convex")] + [
+    (c, [w + "_convex" for w in task.WALLS]) for c in task.CAPSULES
+]
 
 
 class UVMSMujocoProblem(MujocoProblem):
@@ -77,6 +84,9 @@ def build(
     spec = mujoco.MjSpec.from_file(str(uvms.MODEL_PATH))
     if timestep is not None:
         spec.option.timestep = float(timestep)
+    if clearance == "mujoco":
+        for n in CONVEX:
+            add_convex_twin(spec, n)
     geo0 = task.task_geometry(base)  # sensor layout of the file, for the analytic constraint
     target = jnp.asarray(geo0.target, jnp.float32)
     scale = np.array([1.0 / uvms.THRUST_SCALE] * uvms.NUM_THRUSTERS + [1.0 / uvms.JOINT_SCALE] * 3)
