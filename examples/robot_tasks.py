@@ -2,14 +2,14 @@
 
 Needs ``pip install "ebmbd[robots]"``. ``--task`` picks the task of ``ebmbd.envs.robots``:
 ``reacher_post`` (the reacher must reach around a post) or ``finger_post`` (the finger
-must thread a slot in a wall). For each method it solves seeds first..first+N-1, then
+must lift its fingertip over a post). For each method it solves seeds first..first+N-1, then
 rechecks the returned qpos with ``mujoco.mj_geomDistance`` (independently of the
 solver's own distance sensors) and prints success, collisions and seconds per solve.
 ``--ignore-obstacle`` also solves MBD on the same task without the clearance entry, to
 show that the unconstrained plan goes through the obstacle.
 
     python examples/robot_tasks.py --task reacher_post --seeds 20 --samples 256 --steps 100 --ignore-obstacle
-    python examples/robot_tasks.py --task finger_post --seeds 20 --samples 256 --steps 100 --ignore-obstacle
+    python examples/robot_tasks.py --task finger_post --seeds 20 --samples 256 --steps 150 --ignore-obstacle
 """
 
 from __future__ import annotations

@@ -78,7 +78,6 @@ def _reach_problem(
     tolerance,
     stage_weight,
     horizon,
-    terminal_weight=50.0,
     frame_skip,
     backend,
     name,
@@ -102,7 +101,7 @@ def _reach_problem(
         horizon=horizon,
         frame_skip=frame_skip,
         stage_cost=lambda s, u: stage_weight * dist2(s) + 0.001 * jnp.sum(u**2),
-        terminal_cost=lambda s: terminal_weight * dist2(s),
+        terminal_cost=lambda s: 50.0 * dist2(s),
         backend=backend,
         extras=extras,
         name=name,
@@ -196,13 +195,7 @@ def finger_spec(post=FINGER_POST, target=FINGER_TARGET) -> mujoco.MjSpec:
     return spec
 
 
-def finger_post(
-    horizon: int = 40,
-    frame_skip: int = 2,
-    backend: str = "mujoco",
-    terminal_weight: float = 50.0,
-    **options,
-) -> MujocoProblem:
+def finger_post(horizon: int = 40, frame_skip: int = 2, backend: str = "mujoco", **options) -> MujocoProblem:
     """Put the fingertip on ``FINGER_TARGET`` without touching the post on the way.
 
     J = Σ_t (0.3‖p_t - r‖² + 0.001‖u_t‖²) + 50‖p_H - r‖², p the centre of the
@@ -222,7 +215,6 @@ def finger_post(
         target=FINGER_TARGET,
         tolerance=FINGER_TOLERANCE,
         stage_weight=0.3,
-        terminal_weight=terminal_weight,
         horizon=horizon,
         frame_skip=frame_skip,
         backend=backend,
