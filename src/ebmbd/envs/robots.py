@@ -78,6 +78,7 @@ def _reach_problem(
     tolerance,
     stage_weight,
     horizon,
+    terminal_weight=50.0,
     frame_skip,
     backend,
     name,
@@ -101,7 +102,7 @@ def _reach_problem(
         horizon=horizon,
         frame_skip=frame_skip,
         stage_cost=lambda s, u: stage_weight * dist2(s) + 0.001 * jnp.sum(u**2),
-        terminal_cost=lambda s: 50.0 * dist2(s),
+        terminal_cost=lambda s: terminal_weight * dist2(s),
         backend=backend,
         extras=extras,
         name=name,
@@ -195,10 +196,16 @@ def finger_spec(post=FINGER_POST, target=FINGER_TARGET) -> mujoco.MjSpec:
     return spec
 
 
-def finger_post(horizon: int = 40, frame_skip: int = 2, backend: str = "mujoco", **options) -> MujocoProblem:
+def finger_post(
+    horizon: int = 40,
+    frame_skip: int = 2,
+    backend: str = "mujoco",
+    terminal_weight: float = 50.0,
+    **options,
+) -> MujocoProblem:
     """Put the fingertip on ``FINGER_TARGET`` without touching the post on the way.
 
-    J = Σ_t (0.3‖p_t - r‖² + 0.001‖u_t‖²) + 50‖p_H - r‖², p the centre of the
+    J = Σ_t (0.3‖p_t - r‖² + 0.001‖u_t‖²) + w‖p_H - r‖² (w = ``terminal_weight``), p the centre of the
     ``fingertip`` geom in the (x, z) plane, in m and (normalised) ctrl; x_0 the model's
     rest pose (the finger hanging down, the spinner at 0); each control is held for
     ``frame_skip`` physics steps of 0.01 s (H = 40: 0.8 s; the finger swings 90 degrees
@@ -215,6 +222,7 @@ def finger_post(horizon: int = 40, frame_skip: int = 2, backend: str = "mujoco",
         target=FINGER_TARGET,
         tolerance=FINGER_TOLERANCE,
         stage_weight=0.3,
+        terminal_weight=terminal_weight,
         horizon=horizon,
         frame_skip=frame_skip,
         backend=backend,
