@@ -87,7 +87,7 @@ def capsule_through_wall(n: int, seed: int) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--rollouts", type=int, default=48)
+    ap.add_argument("--rollouts", type=int, default=48, help="0: the capsule-wall sweep only")
     ap.add_argument("--horizon", type=int, default=100)
     ap.add_argument(
         "--distmax", default="0.01,0.05,0.2,1.0", help="comma-separated mj_geomDistance distmax (m)"
@@ -96,6 +96,8 @@ def main() -> None:
     ap.add_argument("--poses", type=int, default=3000, help="capsule poses across the wall")
     args = ap.parse_args()
     capsule_through_wall(args.poses, args.seed)
+    if args.rollouts <= 0:
+        return
     h = args.horizon
     hand = uvms.problem(horizon=h)
     mj = uvms.problem(horizon=h, clearance="mujoco")
