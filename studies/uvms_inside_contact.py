@@ -85,6 +85,45 @@ def capsule_through_wall(n: int, seed: int) -> None:
         )
 
 
+def hull_against_shell(n: int, seed: int) -> None:
+    """The hull box at random poses around the shell box: MuJoCo's box-box value against the
+    analytic ``box_box_distance`` (the hull's edges and the shell's corners: a lower bound of the
+    true depth inside contact)."""
+    from ebmbd.envs.uvms import geometry
+
+    base = uvms.load_model()
+    hh, sh = base.geom("hull").size.copy(), base.geom("shell").size.copy()
+    spec = mujoco.MjSpec()
+    spec.worldbody.add_geom(name="shell", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(sh))
+    body = spec.worldbody.add_body(name="h", mocap=True)
+    body.add_geom(name="hull", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(hh))
+    m = spec.compile()
+    d = mujoco.MjData(m)
+    hull, shell = m.geom("hull").id, m.geom("shell").id
+    rng = np.random.default_rng(seed)
+    rows = []
+    for _ in range(n):
+        p = rng.uniform(-0.7, 0.7, 3)
+        q = rng.normal(size=4)
+        d.mocap_pos[0], d.mocap_quat[0] = p, q / np.linalg.norm(q)
+        mujoco.mj_kinematics(m, d)
+        rot = d.geom_xmat[hull].reshape(3, 3)
+        c = [jnp.array(v) for v in p]
+        r = [[jnp.array(rot[i, j]) for j in range(3)] for i in range(3)]
+        an = float(geometry.box_box_distance_soa(c, r, hh, np.zeros(3), sh))
+        rows.append((an, mujoco.mj_geomDistance(m, d, hull, shell, 2.0, None)))
+    a = np.array(rows)
+    ins, out = a[:, 0] < 0, a[:, 0] > 1e-4
+    e = a[ins, 1] - a[ins, 0]
+    clear, shallower = int((a[ins, 1] >= 0).sum()), int((e > 1e-4).sum())
+    outside = 1000 * np.abs(a[out, 1] - a[out, 0]).max()
+    print(
+        f"hull box around the shell box: {n} poses, {ins.sum()} inside; MuJoCo reads clear {clear}, "
+        f"shallower than the analytic value by > 0.1 mm {shallower}, deeper by up to "
+        f"{-1000 * e.min():.1f} mm; max |diff| outside {outside:.2e} mm"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--rollouts", type=int, default=48, help="0: the capsule-wall sweep only")
@@ -96,6 +135,7 @@ def main() -> None:
     ap.add_argument("--poses", type=int, default=3000, help="capsule poses across the wall")
     args = ap.parse_args()
     capsule_through_wall(args.poses, args.seed)
+    hull_against_shell(args.poses, args.seed)
     if args.rollouts <= 0:
         return
     h = args.horizon

@@ -333,7 +333,7 @@ def generic_problem(
 
     The same model, x_0, decision map, J and success as :func:`problem`; g is
     ``clearance="mujoco"``: MuJoCo's distance sensors (hull vs ``shell``, each of
-    ``housing``, ``upper_arm``, ``forearm`` vs the 9 walls, 4 entries; the boxes measured
+    ``housing``, ``upper_arm``, ``forearm`` vs the 9 walls, 4 entries; the walls measured
     through mesh twins, ``ebmbd.envs.mujoco_problem.add_convex_twin``), or
     ``"analytic"``: ``task.clearance`` as the problem's ``constraint``.
     Returns a :class:`UVMSMujocoProblem`.

@@ -18,16 +18,15 @@ import numpy as np
 from ebmbd.envs.mujoco_problem import MujocoProblem, add_convex_twin
 from ebmbd.envs.uvms import task
 
-# The boxes measured through their mesh twins (``add_convex_twin``): MuJoCo's convex collider
+# The walls measured through their mesh twins (``add_convex_twin``): MuJoCo's convex collider
 # gives the true penetration depth inside contact, where its capsule-box function can read a
-# capsule deep in a thin wall as clear.
-CONVEX = ("hull", "shell", *task.WALLS)
+# capsule deep in a thin wall as clear. The hull and the shell stay boxes: MuJoCo's box-box
+# depth is never shallower than the analytic one (docs/mujoco.md).
+CONVEX = task.WALLS
 
 # Each constraint entry of the task, as geoms MuJoCo measures: the hull against the box's convex
 # shell (as the analytic g does), each arm capsule against the nine walls (their mesh twins).
-CLEARANCE = [("hull_convex", "shell_convex")] + [
-    (c, [w + "_convex" for w in task.WALLS]) for c in task.CAPSULES
-]
+CLEARANCE = [("hull", "shell")] + [(c, [w + "_convex" for w in task.WALLS]) for c in task.CAPSULES]
 
 
 class UVMSMujocoProblem(MujocoProblem):
