@@ -2,14 +2,14 @@
 
 Needs ``pip install "ebmbd[robots]"``. ``--task`` picks the task of ``ebmbd.envs.robots``:
 ``reacher_post`` (the reacher must reach around a post) or ``finger_post`` (the finger
-must thread a slot in a wall). For each method it solves seeds first..first+N-1, then
+must lift its fingertip over a post). For each method it solves seeds first..first+N-1, then
 rechecks the returned qpos with ``mujoco.mj_geomDistance`` (independently of the
 solver's own distance sensors) and prints success, collisions and seconds per solve.
 ``--ignore-obstacle`` also solves MBD on the same task without the clearance entry, to
 show that the unconstrained plan goes through the obstacle.
 
     python examples/robot_tasks.py --task reacher_post --seeds 20 --samples 256 --steps 100 --ignore-obstacle
-    python examples/robot_tasks.py --task finger_post --seeds 20 --samples 256 --steps 100 --ignore-obstacle
+    python examples/robot_tasks.py --task finger_post --seeds 20 --samples 256 --steps 150 --ignore-obstacle
 """
 
 from __future__ import annotations
@@ -38,10 +38,12 @@ def report(name: str, res, recheck_model, pairs, per_seed: bool = False) -> dict
     row = {
         "method": name,
         "seeds": len(d),
-        # reached and collision-free (for a problem without the clearance entry, res.success
-        # only says reached)
+        # reached and collision-free: res.success (target reached and, where the problem has the
+        # clearance entry, the solver's g >= 0) and the independent recheck d >= 0
         "success_pct": 100.0 * float(np.mean(np.asarray(res.success) & (d >= 0))),
         "collisions": int(np.sum(d < 0)),
+        # plans the solver itself reports infeasible (g < 0 by its distance sensors)
+        "solver_infeasible": int(np.sum(~np.asarray(res.feasible))),
         "min_distance_m": float(d.min()),
         "mean_final_distance_m": float(np.mean(res.extras["final_distance"])),
         "s_per_solve": float(np.mean(res.runtime_s)),
