@@ -442,18 +442,19 @@ class AdaptiveBarrier(Barrier):
         g = jnp.where(jnp.isnan(g), -jnp.inf, g)
         sigma_g = margin_spread(g)
         calibrated = calibrated_c_max(g, sigma_g, self.initial_alive, self.spread_floor)
+        c_q = -_finite_quantile(g, 1.0 - self.initial_alive)  # the quantile offset of step 1
         if self.calibrate == "first":
             first = jnp.asarray(k) == 0
             waiting = jnp.asarray(False)
             start = state.start
         else:  # "binding": calibrate at the first step whose quantile offset is > 0 (or not finite)
             pending = (jnp.asarray(k) == 0) | (state.c_max < 0)
-            binds = ~(-_finite_quantile(g, 1.0 - self.initial_alive) <= 0)
+            binds = ~(c_q <= 0)
             first = pending & binds
             waiting = pending & ~binds
             start = jnp.where(first, progress(k, num_steps), state.start)
         c_max = jnp.where(first, calibrated, state.c_max)
-        clear = ~(-_finite_quantile(g, 1.0 - self.initial_alive) > 0) & (self.spread_floor > 0)
+        clear = ~(c_q > 0) & (self.spread_floor > 0)
         floored = jnp.where(first, clear, state.floored > 0)
         c_now = jnp.where(first, c_max, state.offset)
         c_req = alive_offset(g, self.target_alive)
