@@ -65,12 +65,17 @@ def main() -> None:
         "--ignore-obstacle", action="store_true", help="also solve MBD without the clearance entry"
     )
     ap.add_argument("--per-seed", action="store_true", help="also print one line per seed")
+    ap.add_argument(
+        "--noise", choices=("threefry", "hash"), default=None, help="both methods with this generator"
+    )
     args = ap.parse_args()
     make = TASKS[args.task]
     problem = make()
     pairs = problem.info["pairs"]
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     budget = dict(num_samples=args.samples, num_steps=args.steps)
+    if args.noise is not None:
+        budget["noise"] = args.noise
     methods = {"eb-mbd": ebmbd.EBMBD(**budget), "mbd": ebmbd.MBD(**budget)}
     for name in [m.strip() for m in args.methods.split(",") if m.strip()]:
         t0 = time.perf_counter()

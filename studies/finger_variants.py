@@ -33,11 +33,14 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--first-seed", type=int, default=100)
     ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--noise", choices=("threefry", "hash"), default=None, help="the default's generator")
     a = ap.parse_args()
     p = robots.finger_post(horizon=a.horizon, cutoff=a.cutoff, terminal_weight=a.terminal_weight)
     t0 = time.perf_counter()
     seeds = range(a.first_seed, a.first_seed + a.seeds)
-    r = ebmbd.solve_batch(p, ebmbd.EBMBD(num_samples=a.samples, num_steps=a.steps), seeds=seeds)
+    r = ebmbd.solve_batch(
+        p, ebmbd.EBMBD(num_samples=a.samples, num_steps=a.steps, noise=a.noise), seeds=seeds
+    )
     wall = time.perf_counter() - t0
     d = np.array([geom_distances(p.model, s, p.info["pairs"]).min() for s in np.asarray(r.states)])
     fd = np.asarray(r.extras["final_distance"])

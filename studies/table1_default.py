@@ -13,6 +13,7 @@ each, measured in the same process (a ratio; absolute times depend on the machin
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -27,6 +28,9 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=50)
     ap.add_argument("--start", type=int, default=0, help="first seed (seeds start..start+N-1)")
     ap.add_argument("--configs", default="", help="extra configurations from studies/default_probe.py")
+    ap.add_argument(
+        "--noise", choices=("threefry", "hash"), default=None, help="every method with this generator"
+    )
     a = ap.parse_args()
     problem = obstacles2d.problem()
     methods = {
@@ -39,6 +43,8 @@ def main() -> None:
 
         cfg = configs(350, 100)
         methods = {name: cfg[name] for name in a.configs.split(",")}
+    if a.noise is not None:
+        methods = {name: dataclasses.replace(m, noise=a.noise) for name, m in methods.items()}
     for name, m in methods.items():
         r = ebmbd.solve_batch(problem, m, seeds=range(a.start, a.start + a.seeds))
         fd = obstacles2d.final_distance(r.states)

@@ -6,7 +6,7 @@ Every configuration runs 128 samples x 60 steps x horizon 100 (the size of ``ebm
   (c_max = 0.1 m, kappa = 0.3, mu = 5, lambda = 2, lowest-cost output, hash noise);
 * ``default``: ``ebmbd.EBMBD(num_samples=128, num_steps=60)``, every other argument at
   its default (nothing set for this task);
-* ``default-hash``: the default with ``noise="hash"``.
+* ``default-threefry``: the default with ``noise="threefry"`` (JAX's stream; the default draws ``"hash"``).
 
 One change to the default at a time (the factors that tell the default from ``table2``, and
 candidates for the case where every first sample is clear of the box):
@@ -14,9 +14,12 @@ candidates for the case where every first sample is clear of the box):
 * ``default-lambda2``: ``temperature=2.0`` (Table II's λ);
 * ``default-fixed-barrier``: Table II's fixed schedule ``presets.UVMS_BARRIER``;
 * ``default-lowest-cost``: ``output_rule="lowest-cost"``;
-* ``default-binding``: ``AdaptiveBarrier(calibrate="binding")``;
+* ``default-binding``: ``AdaptiveBarrier(calibrate="binding")``; ``default-binding-rho09`` and
+  ``default-binding-rho075`` with ``target_alive`` ρ = 0.9 and 0.75;
 * ``default-floor1``, ``default-floor1-linear``, ``default-floor2-linear``:
   ``AdaptiveBarrier(spread_floor=β)``, β = 1 or 2, with ``linear_close="floor"`` where named.
+
+``--noise`` runs every configuration with that generator (the default's is ``"hash"``).
 
 ``--layouts`` runs each on variants of the obstacle (``uvms.BoxLayout``): ``paper`` (the
 box of Table II), ``ahead`` (moved 0.2 m to -y, straight ahead of the vehicle), ``far-high``
@@ -29,7 +32,7 @@ x_0..x_H). Intervals are Wilson's 95 %.
 
 Usage::
 
-    python studies/uvms_default.py --seeds 0:50 [--configs table2,default,default-hash]
+    python studies/uvms_default.py --seeds 0:50 [--configs table2,default,default-threefry] [--noise threefry]
     python studies/uvms_default.py --seeds 0:10 --configs table2,default \\
         --layouts ahead,far-high,window-0.18,window-0.12,turned
 """
@@ -37,6 +40,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
 import numpy as np
@@ -63,7 +67,7 @@ def configs() -> dict:
     return {
         "table2": uvms.methods()["eb-mbd"],
         "default": ebmbd.EBMBD(num_samples=SAMPLES, num_steps=STEPS),
-        "default-hash": ebmbd.EBMBD(num_samples=SAMPLES, num_steps=STEPS, noise="hash"),
+        "default-threefry": ebmbd.EBMBD(num_samples=SAMPLES, num_steps=STEPS, noise="threefry"),
         # one factor of Table II's configuration at a time, on top of the default
         "default-lambda2": ebmbd.EBMBD(num_samples=SAMPLES, num_steps=STEPS, temperature=2.0),
         "default-fixed-barrier": ebmbd.EBMBD(
@@ -72,6 +76,16 @@ def configs() -> dict:
         "default-lowest-cost": ebmbd.EBMBD(num_samples=SAMPLES, num_steps=STEPS, output_rule="lowest-cost"),
         "default-binding": ebmbd.EBMBD(
             num_samples=SAMPLES, num_steps=STEPS, barrier=ebmbd.AdaptiveBarrier(calibrate="binding")
+        ),
+        "default-binding-rho09": ebmbd.EBMBD(
+            num_samples=SAMPLES,
+            num_steps=STEPS,
+            barrier=ebmbd.AdaptiveBarrier(calibrate="binding", target_alive=0.9),
+        ),
+        "default-binding-rho075": ebmbd.EBMBD(
+            num_samples=SAMPLES,
+            num_steps=STEPS,
+            barrier=ebmbd.AdaptiveBarrier(calibrate="binding", target_alive=0.75),
         ),
         "default-floor1-linear": ebmbd.EBMBD(
             num_samples=SAMPLES,
@@ -92,12 +106,17 @@ def configs() -> dict:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seeds", default="0:50", help="A:B, the solve seeds A..B-1")
-    p.add_argument("--configs", default="table2,default,default-hash")
+    p.add_argument("--configs", default="table2,default")
+    p.add_argument(
+        "--noise", choices=("threefry", "hash"), default=None, help="every config with this generator"
+    )
     p.add_argument("--layouts", default="paper", help="comma-separated, of " + ",".join(LAYOUTS))
     a = p.parse_args()
     lo, hi = (int(v) for v in a.seeds.split(":"))
     seeds = range(lo, hi)
     table = configs()
+    if a.noise is not None:
+        table = {k: dataclasses.replace(m, noise=a.noise) for k, m in table.items()}
     names = a.configs.split(",")
     unknown = [n for n in names if n not in table]
     if unknown:

@@ -68,11 +68,12 @@ def test_half_smooth_noise_smooths_every_other_sample():
     import jax
 
     from ebmbd.methods.mbd import correlated
+    from ebmbd.noise import standard_normal
 
     m = ebmbd.EBMBD(num_samples=6, num_steps=4, noise_correlation=10.0, correlated_fraction=0.5)
     key = jax.random.PRNGKey(3)
     eps = np.asarray(m.draw_noise(key, (6, 30, 2)))
-    z = np.asarray(ebmbd.MBD(num_samples=6, num_steps=4).draw_noise(key, (6, 30, 2)))
+    z = np.asarray(ebmbd.MBD(num_samples=6, num_steps=4, noise=m.noise).draw_noise(key, (6, 30, 2)))
     t = np.arange(30.0)
     k = np.exp(-((t[:, None] - t[None, :]) ** 2) / (2 * 10.0**2))
     k /= np.sqrt((k * k).sum(axis=1, keepdims=True))
@@ -83,7 +84,7 @@ def test_half_smooth_noise_smooths_every_other_sample():
     )
     # a black-box decision (one axis) is left white
     np.testing.assert_array_equal(
-        np.asarray(m.draw_noise(key, (6, 5))), np.asarray(jax.random.normal(key, (6, 5)))
+        np.asarray(m.draw_noise(key, (6, 5))), np.asarray(standard_normal(key, (6, 5), m.noise))
     )
 
 

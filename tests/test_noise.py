@@ -88,9 +88,20 @@ def test_every_sampling_method_runs_with_hash_noise(name):
     cls = ebmbd.REGISTRY[name]
     a = ebmbd.solve(problem, cls(num_samples=64, num_steps=10, noise="hash"), seed=0)
     b = ebmbd.solve(problem, cls(num_samples=64, num_steps=10, noise="hash"), seed=0)
-    c = ebmbd.solve(problem, cls(num_samples=64, num_steps=10), seed=0)
+    c = ebmbd.solve(problem, cls(num_samples=64, num_steps=10, noise="threefry"), seed=0)
     np.testing.assert_array_equal(a.x, b.x)
     assert not np.array_equal(a.x, c.x)
     g = float(np.sum(np.asarray(a.x, np.float64) ** 2) - 0.25)
     assert a.margin == pytest.approx(g, abs=1e-4)
     assert float(np.sum((np.asarray(a.x) - 1.5) ** 2)) < 2.0  # moved towards the optimum (1.5, 1.5)
+
+
+def test_default_eb_mbd_draws_hash_noise_and_the_paper_form_threefry():
+    """The default (a temperature rule) draws ``"hash"``; a numeric λ keeps JAX's threefry."""
+    assert ebmbd.EBMBD().noise == "hash"
+    assert ebmbd.EBMBD(temperature="auto").noise == "hash"
+    assert ebmbd.EBMBD(temperature=0.01, barrier=ebmbd.presets.PAPER_2D_BARRIER).noise == "threefry"
+    assert ebmbd.EBMBD(noise="threefry").noise == "threefry"
+    assert ebmbd.MBD().noise == "threefry"
+    with pytest.raises(ValueError, match="noise must be one of"):
+        ebmbd.EBMBD(noise="philox")

@@ -74,7 +74,10 @@ def test_default_is_scale_free(variant):
     scaled = F.make_task(f"circles-sparse/point/authors / {variant}", 0)
     method = ebmbd.EBMBD(num_samples=64, num_steps=15)
     a, b = suite.solve_tasks([base, scaled], method, batch=2)
-    np.testing.assert_allclose(a["actions"], b["actions"], atol=1e-3)
+    # Equal in exact arithmetic; float32 rounding of the rescaled costs grows over the 15
+    # steps (up to 1.5e-3 on tune seeds 0-8, either generator). The fixed-λ configuration of
+    # the next test moves the plan by about 0.26.
+    np.testing.assert_allclose(a["actions"], b["actions"], atol=5e-3)
     assert bool(a["feasible"]) == bool(b["feasible"])
 
 
@@ -84,7 +87,7 @@ def test_paper_temperature_is_not_scale_free():
     scaled = F.make_task("circles-sparse/point/authors / cost x0.1", 0)
     method = ebmbd.EBMBD(num_samples=64, num_steps=15, temperature=1.0, barrier=ebmbd.EmergingBarrier())
     a, b = suite.solve_tasks([base, scaled], method, batch=2)
-    assert np.max(np.abs(a["actions"] - b["actions"])) > 1e-2
+    assert np.max(np.abs(a["actions"] - b["actions"])) > 5e-2
 
 
 def test_family_problem_works_with_solve():

@@ -32,6 +32,7 @@ import numpy as np
 
 from ebmbd.envs import families as F
 from ebmbd.experiments import arguments, common
+from ebmbd.noise import GENERATORS
 
 METHODS = ("mbd", "eb-mbd-paper", "eb-mbd", "mppi", "cem")
 #: Reference solvers, run only when named in ``--methods``: they enter "cost / best".
@@ -199,6 +200,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--quick", action="store_true", help="3 tasks per family, one black-box family (< 10 min)")
     p.add_argument(
+        "--noise",
+        choices=GENERATORS,
+        default=None,
+        help="run every sampling method with this noise generator (default: each method's own)",
+    )
+    p.add_argument(
         "--summary-only",
         action="store_true",
         help="with --resume: tabulate the records in --out, solve nothing",
@@ -249,7 +256,19 @@ def _record(task: F.Task, method: str, r: dict) -> dict:
 
 
 def _settings(args, seeds) -> dict:
-    return {"split": args.split, "seeds": seeds, "samples": args.samples, "steps": args.steps}
+    settings = {"split": args.split, "seeds": seeds, "samples": args.samples, "steps": args.steps}
+    if getattr(args, "noise", None) is not None:
+        settings["noise"] = args.noise
+    return settings
+
+
+def with_noise(method, noise: str | None):
+    """``method`` with its sampling noise drawn by ``noise`` (unchanged for None or a direct solver)."""
+    import dataclasses
+
+    if noise is None or not hasattr(method, "noise"):
+        return method
+    return dataclasses.replace(method, noise=noise)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -278,7 +297,9 @@ def main(args: argparse.Namespace) -> int:
         if old != common._jsonable(settings):
             raise common.RunDirError(f"--resume with other settings than {spath} ({old}); use a new --out")
     common.write_json_atomic(spath, settings)
-    meths = methods(args.samples, args.steps)
+    meths = {
+        k: with_noise(m, getattr(args, "noise", None)) for k, m in methods(args.samples, args.steps).items()
+    }
     variants = [""] if args.no_variants else ["", *(f" / {v}" for v in F.SCALE_VARIANTS)]
     if args.variants_for is not None:
         with_variants = {m.strip() for m in args.variants_for.split(",") if m.strip()}

@@ -40,7 +40,7 @@ import jax.numpy as jnp
 from ebmbd.barriers import AdaptiveBarrier, Barrier, aggregate_margin, barrier_cost
 from ebmbd.diffusion import noise_schedule, step_alpha_bar
 from ebmbd.methods.base import Method, feasible_mask, masked_softmax, positive_float, positive_int
-from ebmbd.noise import standard_normal
+from ebmbd.noise import Generator, standard_normal
 from ebmbd.problems import Evaluation
 
 #: The temperature rules of ``EBMBD(temperature=...)`` besides a number.
@@ -305,8 +305,11 @@ class EBMBD(MBD):
     ``"auto"``, ``"ess"`` or ``"cost-spread"`` the output rule defaults to
     ``"lowest-cost"`` and the window to 1.0. With a numeric temperature
     ``fallback_window`` and ``output_rule`` default to the base method's 0.1 and
-    ``"iterate"``, so a configuration that names λ and its barrier is exactly the one it
-    was before these defaults (see ``docs/suite.md`` for what each measured).
+    ``"iterate"``, and ``noise`` to JAX's ``"threefry"``, so a configuration that names λ
+    and its barrier is exactly the paper's form (see ``docs/suite.md`` for what each
+    default measured). With a temperature rule (any string) the noise defaults to
+    ``"hash"`` (:mod:`ebmbd.noise`: the same statistics, about 3x cheaper on a CPU);
+    ``noise="threefry"`` runs the default on JAX's own stream.
 
     Attributes:
         barrier: the schedule of (c_s, μ_s); ``EmergingBarrier`` is the paper's,
@@ -343,6 +346,8 @@ class EBMBD(MBD):
             within the budget: each chain its own weights and barrier schedule); the plan
             returned is the chain whose feasible samples of the last step reach the lowest
             cost (the largest margin if none is feasible). N must be a multiple of C.
+        noise: the sampling noise's generator (:mod:`ebmbd.noise`); ``None`` (default):
+            ``"hash"`` with a temperature rule, ``"threefry"`` with a numeric temperature.
     """
 
     temperature: float | str = "spread"
@@ -357,6 +362,7 @@ class EBMBD(MBD):
     noise_correlation: float = 0.0
     correlated_fraction: float = 1.0
     chains: int = 1
+    noise: Generator | None = None
 
     name: ClassVar[str] = "eb-mbd"
     auto_temperature: ClassVar[bool] = True
@@ -368,6 +374,8 @@ class EBMBD(MBD):
         if self.output_rule is None:
             rule = "lowest-cost" if auto and self.temperature != "spread" else "iterate"
             object.__setattr__(self, "output_rule", rule)
+        if self.noise is None:
+            object.__setattr__(self, "noise", "hash" if auto else "threefry")
         super().__post_init__()
         if not 0 < self.spread_quantile <= 1:
             raise ValueError(f"spread_quantile must be in (0, 1], got {self.spread_quantile}; a quantile")
