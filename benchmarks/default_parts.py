@@ -2,7 +2,7 @@
 
 Solves the Table I task (50 seeds, 350 samples x 100 steps, H = 70) with the paper's
 configuration and with the default ``ebmbd.EBMBD(num_samples=350, num_steps=100)``, then with
-one part of the default changed at a time (``noise="hash"``, a numeric temperature, the
+one part of the default changed at a time (``noise="threefry"``, a numeric temperature, the
 paper's fixed barrier, ``fallback_window=0.1``). Prints each configuration's time per
 trajectory after compilation (the best of ``--repeats`` batches, run in turn so that a
 change in the machine's load reaches every configuration alike) and its ratio to the
@@ -25,8 +25,8 @@ def configs() -> dict:
     return {
         "paper": ebmbd.EBMBD(**size, temperature=0.01, barrier=PAPER_2D_BARRIER),
         "default": ebmbd.EBMBD(**size),
-        "default, noise='hash'": ebmbd.EBMBD(**size, noise="hash"),
-        "default, temperature=0.01": ebmbd.EBMBD(**size, temperature=0.01),
+        "default, noise='threefry'": ebmbd.EBMBD(**size, noise="threefry"),
+        "default, temperature=0.01": ebmbd.EBMBD(**size, temperature=0.01, noise="hash"),
         "default, the paper's barrier": ebmbd.EBMBD(**size, barrier=PAPER_2D_BARRIER),
         "default, fallback_window=0.1": ebmbd.EBMBD(**size, fallback_window=0.1),
         "paper, noise='hash'": ebmbd.EBMBD(**size, temperature=0.01, barrier=PAPER_2D_BARRIER, noise="hash"),

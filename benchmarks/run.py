@@ -6,9 +6,9 @@ Prints a table and writes JSON with:
   configuration and with the default ``EBMBD(num_samples=350, num_steps=100)``: compile time and time
   per trajectory after compilation (the best of 3 batches), sampled trajectories (samples) and
   simulated steps per second, for the exact circle geometry and the
-  certified SDF grid, each with the default threefry noise and with
-  ``noise="hash"`` (``ebmbd.noise``), their ratios, and the Table I quality
-  figures of each;
+  certified SDF grid; the paper's configuration with its threefry noise and with
+  ``noise="hash"`` (``ebmbd.noise``), the default with its hash noise and with
+  ``noise="threefry"``; their ratios, and the Table I quality figures of each;
 * a profile of one reverse step at the same batch size: sampling (RNG),
   rollout, constraint distance, softmax and weighting, and the remainder
   (loop and Python overhead), each timed as its own jitted function;
@@ -70,9 +70,9 @@ def bench_2d(out: dict) -> None:
         ("exact circles", obstacles2d.problem(), threefry),
         ("exact circles, the default EBMBD", obstacles2d.problem(), default),
         (
-            "exact circles, the default EBMBD, noise='hash'",
+            "exact circles, the default EBMBD, noise='threefry'",
             obstacles2d.problem(),
-            dataclasses.replace(default, noise="hash"),
+            dataclasses.replace(default, noise="threefry"),
         ),
         ("SDF grid h=0.02", obstacles2d.problem(sdf_resolution=0.02), threefry),
         ("exact circles, noise='hash'", obstacles2d.problem(), fast),

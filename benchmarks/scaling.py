@@ -36,13 +36,14 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=50)
     p.add_argument("--samples", default="175,350,700,1400,2800")
     p.add_argument("--steps", default="100,200")
-    p.add_argument("--noise", default="threefry", choices=("threefry", "hash"))
+    p.add_argument("--noise", default=None, choices=("threefry", "hash"), help="default: the default's (hash)")
     p.add_argument("--repeats", type=int, default=2)
     a = p.parse_args()
     samples = [int(v) for v in a.samples.split(",")]
     problem = obstacles2d.problem()
     seeds = range(a.seeds)
-    print(f"Table I task, {a.seeds} seeds per batch, default EBMBD, noise={a.noise!r}")
+    noise = ebmbd.EBMBD(noise=a.noise).noise
+    print(f"Table I task, {a.seeds} seeds per batch, default EBMBD, noise={noise!r}")
     for steps in (int(v) for v in a.steps.split(",")):
         times = []
         for n in samples:

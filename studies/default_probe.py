@@ -105,8 +105,13 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=6, help="number of tune seeds per family")
     ap.add_argument("--samples", type=int, default=350)
     ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument(
+        "--noise", choices=("threefry", "hash"), default=None, help="every config with this generator"
+    )
     a = ap.parse_args()
     cfg = configs(a.samples, a.steps)
+    if a.noise is not None:
+        cfg = {k: suite.with_noise(m, a.noise) for k, m in cfg.items()}
     names = a.configs.split(",")
     for fam in a.families.split(","):
         tasks = [F.make_task(fam, s) for s in F.split_seeds("tune", a.seeds)]

@@ -29,11 +29,14 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=0, help="number of tune seeds, one batch")
     ap.add_argument("--trace", type=int, default=None, help="one seed, traced step by step")
     ap.add_argument("--configs", default="default")
+    ap.add_argument(
+        "--noise", choices=("threefry", "hash"), default=None, help="the config with this generator"
+    )
     a = ap.parse_args()
     sys.path.insert(0, str(Path(__file__).parent))
     from default_probe import configs
 
-    method = configs(350, 100)[a.configs]
+    method = suite.with_noise(configs(350, 100)[a.configs], a.noise)
     if a.seeds:
         tasks = [F.make_task(a.family, s) for s in F.split_seeds("tune", a.seeds)]
         for t, r in zip(tasks, suite.solve_tasks(tasks, method, len(tasks)), strict=True):

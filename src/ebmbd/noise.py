@@ -1,10 +1,11 @@
 """Standard-normal noise for the sampling methods, from one of two generators.
 
-* ``"threefry"`` (default): ``jax.random.normal``, JAX's threefry-2x32
-  counter-based generator (20 rounds per 64 bits). On a CPU it is about half of
-  an EB-MBD step on the 2D task (see ``benchmarks/run.py``).
+* ``"threefry"``: ``jax.random.normal``, JAX's threefry-2x32 counter-based
+  generator (20 rounds per 64 bits). On a CPU it is about half of an EB-MBD
+  step on the 2D task (see ``benchmarks/run.py``). The methods' default, and
+  every configuration with a numeric temperature (the paper's form).
 * ``"hash"``: a counter-based generator about 2.5x faster end to end on the
-  2D task on a CPU. Word i of a draw takes the 32-bit counter i through two
+  2D task on a CPU; the default of ``ebmbd.EBMBD()`` (a temperature rule). Word i of a draw takes the 32-bit counter i through two
   keyed rounds of the ``lowbias32`` integer hash (C. Wellons'
   hash-prospector constants, avalanche bias about 0.17 %)::
 

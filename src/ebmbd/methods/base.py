@@ -170,8 +170,8 @@ class Method:
             the final iterate and the best feasible sample of the fallback window (see
             ``ebmbd.solve``).
         noise: the random-number generator of the sampling noise, ``"threefry"``
-            (JAX's default) or ``"hash"`` (about 3x cheaper on a CPU; see
-            :mod:`ebmbd.noise`).
+            (JAX's own; the default here) or ``"hash"`` (about 3x cheaper on a CPU; see
+            :mod:`ebmbd.noise`; ``EBMBD``'s default with a temperature rule).
     """
 
     num_samples: int = 350
