@@ -1,6 +1,6 @@
 """``AdaptiveBarrier`` options on the UVMS task, against the fixed schedule of Table II.
 
-On UVMS every first sample is clear of the box, so the quantile calibration gives
+On most UVMS seeds at least 90 % of the first samples are clear of the box, so the quantile calibration gives
 c_max = 0: no emergence, a barrier hard from the start, and the iterate stays
 outside. ``spread_floor`` = β then sets c_max = β σ_g of the first step's margins
 (the default is β = 0, the quantile alone), and ``linear_close`` caps the

@@ -279,7 +279,7 @@ class AdaptiveBarrier(Barrier):
        (every finite sample alive: a plain MBD step). Then c_max = -Q_{1-ρ₀}(g), the
        smallest offset at which a fraction ρ₀ = ``initial_alive`` of the samples is
        alive. This replaces the tuned c_max. Where at least ρ₀ of the first samples
-       are already feasible (the UVMS task: every first sample is clear of the box) the
+       are already feasible (most seeds of the UVMS task, whose first samples clear the box) the
        quantile gives c_max = 0, which is no emergence at all: a barrier hard from the
        first step. Then, and only then, c_max = β σ_g, β = ``spread_floor`` standard
        deviations σ_g of the first margins (off by default, β = 0): the scale on which
