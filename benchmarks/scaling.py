@@ -36,7 +36,9 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=50)
     p.add_argument("--samples", default="175,350,700,1400,2800")
     p.add_argument("--steps", default="100,200")
-    p.add_argument("--noise", default=None, choices=("threefry", "hash"), help="default: the default's (hash)")
+    p.add_argument(
+        "--noise", default=None, choices=("threefry", "hash"), help="default: the default's (hash)"
+    )
     p.add_argument("--repeats", type=int, default=2)
     a = p.parse_args()
     samples = [int(v) for v in a.samples.split(",")]

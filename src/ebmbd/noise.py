@@ -5,9 +5,10 @@
   step on the 2D task (see ``benchmarks/run.py``). The methods' default, and
   every configuration with a numeric temperature (the paper's form).
 * ``"hash"``: a counter-based generator about 2.5x faster end to end on the
-  2D task on a CPU; the default of ``ebmbd.EBMBD()`` (a temperature rule). Word i of a draw takes the 32-bit counter i through two
-  keyed rounds of the ``lowbias32`` integer hash (C. Wellons'
-  hash-prospector constants, avalanche bias about 0.17 %)::
+  2D task on a CPU; the default of ``ebmbd.EBMBD()`` (a temperature rule).
+  Word i of a draw takes the 32-bit counter i through two keyed rounds of the
+  ``lowbias32`` integer hash (C. Wellons' hash-prospector constants,
+  avalanche bias about 0.17 %)::
 
       b_i = H(H(i ^ k₁) ^ k₂),    H = lowbias32, (k₁, k₂) = key data
 
