@@ -105,3 +105,38 @@ def test_default_eb_mbd_draws_hash_noise_and_the_paper_form_threefry():
     assert ebmbd.MBD().noise == "threefry"
     with pytest.raises(ValueError, match="noise must be one of"):
         ebmbd.EBMBD(noise="philox")
+
+
+def test_hash_bits_are_balanced_in_every_position():
+    """Each of the 32 bit positions of the hashed words is 1 half the time (5σ bound)."""
+    words = np.asarray(hash_bits(jax.random.PRNGKey(11), 1 << 20)).astype(np.uint64)
+    ones = np.array([np.mean((words >> np.uint64(b)) & np.uint64(1)) for b in range(32)])
+    assert np.abs(ones - 0.5).max() < 5 * 0.5 / math.sqrt(words.size)
+
+
+def test_hash_pairs_fill_the_unit_square_uniformly(hash_draw):
+    """Consecutive normals mapped through Φ fall uniformly on a 16 x 16 grid (chi-square),
+    which also catches a lattice or a dependence between Box-Muller partners."""
+    u = stats.norm.cdf(hash_draw[:400_000].astype(np.float64)).reshape(-1, 2)
+    counts, _, _ = np.histogram2d(u[:, 0], u[:, 1], bins=16, range=[[0, 1], [0, 1]])
+    assert stats.chisquare(counts.ravel()).pvalue > 1e-4
+
+
+def test_hash_draw_in_the_solvers_shape_has_chi_square_norms():
+    """A step's draw (N samples x H x d, here 350 x 70 x 2): each sample's ‖ε‖² is chi-square
+    with H·d degrees of freedom, and the samples are uncorrelated with each other."""
+    z = np.asarray(standard_normal(jax.random.PRNGKey(5), (350, 70, 2), "hash"), np.float64)
+    sq = np.sum(z.reshape(350, -1) ** 2, axis=1)
+    assert stats.kstest(sq, stats.chi2(140).cdf).pvalue > 1e-3
+    c = np.corrcoef(z.reshape(350, -1))
+    off = c[~np.eye(350, dtype=bool)]
+    assert np.abs(off).max() < 5.5 / math.sqrt(140)
+    assert abs(off.mean()) < 5 / math.sqrt(140 * off.size / 2)
+
+
+def test_hash_noise_is_the_same_batched_over_seeds():
+    """vmapped over keys (as ``solve_batch`` runs seeds) each key draws what it draws alone."""
+    keys = jax.random.split(jax.random.PRNGKey(9), 3)
+    batched = np.asarray(jax.vmap(lambda k: standard_normal(k, (6, 5), "hash"))(keys))
+    for k, b in zip(keys, batched, strict=True):
+        np.testing.assert_array_equal(b, np.asarray(standard_normal(k, (6, 5), "hash")))
