@@ -101,29 +101,36 @@ def output_rule(
 
 
 def step_fn(problem, method: Method, window_start: int, diagnostics: bool = False):
-    """One reverse step as a ``jax.lax.scan`` body.
+    """One iteration of the solver's ``jax.lax.scan``: a reverse step, or the final pass.
 
-    The carry is ``(state, key, best_cost, best_x)``: the method's state, the
-    random key, and the lowest cost and decision of the feasible samples seen
-    from step ``window_start`` on. The body draws samples, evaluates them, marks
-    NaN rows dead, updates the method state and returns one history record.
+    Iterations k = 0..S-1 are the reverse steps, k = S (with S = ``method.num_steps``) is
+    the final pass. The carry is ``(state, key, best_cost, best_x, final)``: the method's
+    state, the random key, the lowest cost and decision of the feasible samples seen from
+    step ``window_start`` on, and ``final``, the final pass's evaluation of the final
+    iterate and of ``best_x`` (cost (2,), constraints (2, K), NaN flags (2,); zeros until
+    the final pass). A reverse step draws samples, evaluates them, marks NaN rows dead,
+    updates the method state and returns one history record. The final pass puts the final
+    iterate and ``best_x`` in rows 0 and 1 of the sample batch (the other rows copy row 0),
+    evaluates the batch, stores those two rows in ``final`` and leaves everything else as
+    it was; its history record is dropped. So the compiled solve contains the problem's
+    evaluation once, at one call site, which makes it compile about as fast as the
+    evaluation plus the method, instead of once per trace of the evaluation.
 
     Where the problem has ``evaluate_live(decisions, dead_below)`` and the method a
-    ``dead_threshold`` for the step, the samples are evaluated with it: the problem may stop
-    simulating a sample once it is dead for good (weight exactly 0, nothing reads it), so
-    the step's result is the same as with ``evaluate`` (to the float rounding of a differently
-    compiled evaluation). Such a sample's cost is not that of its full trajectory, and a NaN
-    after its death is not seen (``nan_fraction``).
+    ``dead_threshold`` for the step, the samples are evaluated with it, ``dead_below`` one
+    level per row: the problem may stop simulating a sample once it is dead for good (weight
+    exactly 0, nothing reads it), so the step's result is the same as with ``evaluate`` (to
+    the float rounding of a differently compiled evaluation). Such a sample's cost is not that
+    of its full trajectory, and a NaN after its death is not seen (``nan_fraction``). In the
+    final pass rows 0 and 1 get ``-inf`` (evaluated in full) and the copies ``+inf`` (never
+    read: the problem need not simulate them at all).
     """
     shape = tuple(problem.decision_shape)
+    num_steps = method.num_steps
     live = getattr(problem, "evaluate_live", None)
 
-    def body(carry, k):
-        state, key, best_cost, best_x = carry
-        key, sample_key = jax.random.split(key)
-        samples = method.sample(state, k, sample_key, shape)
-        dead_below = method.dead_threshold(state, k) if live is not None else None
-        ev, nan = sanitize(problem.evaluate(samples) if dead_below is None else live(samples, dead_below))
+    def reverse_step(carry, k, samples, ev, nan):
+        state, key, best_cost, best_x, final = carry
         offset, hardness = method.relaxation(state, k)
         feasible = feasible_mask(ev)
 
@@ -151,13 +158,66 @@ def step_fn(problem, method: Method, window_start: int, diagnostics: bool = Fals
             rec["iterate_margin"] = aggregate_margin(it.constraints)[0]
             rec["iterate_cost"] = it.cost[0]
             rec["iterates"] = x
-        return (state, key, best_cost, best_x), rec
+        return (state, key, best_cost, best_x, final), rec
+
+    def evaluate(state, k, samples, final_pass):
+        threshold = method.dead_threshold(state, k) if live is not None else None
+        if threshold is None:
+            return sanitize(problem.evaluate(samples))
+        level = jnp.broadcast_to(jnp.asarray(threshold), samples.shape[:1])
+        if final_pass is not None:
+            copies = jnp.arange(samples.shape[0]) >= 2
+            level = jnp.where(final_pass, jnp.where(copies, jnp.inf, -jnp.inf).astype(level.dtype), level)
+        return sanitize(live(samples, level))
+
+    def body(carry, k):
+        state, key, best_cost, best_x, final = carry
+        key, sample_key = jax.random.split(key)
+
+        def draw():
+            return method.sample(state, k, sample_key, shape)
+
+        struct = jax.eval_shape(draw)
+        if struct.shape[0] < 2:  # no room for the final pair: ``run`` evaluates it after the loop
+            samples = draw()
+            ev, nan = evaluate(state, k, samples, None)
+            return reverse_step((state, key, best_cost, best_x, final), k, samples, ev, nan)
+        last = k == num_steps
+
+        def pack():
+            rows = jnp.broadcast_to(method.iterate(state).astype(struct.dtype), struct.shape)
+            return rows.at[1].set(best_x.astype(struct.dtype))
+
+        samples = jax.lax.cond(last, pack, draw)
+        ev, nan = evaluate(state, k, samples, last)
+
+        def step(carry):
+            return reverse_step(carry, k, samples, ev, nan)
+
+        def finish(carry):
+            state, key, best_cost, best_x, _ = carry
+            rec = jax.tree.map(jnp.zeros_like, jax.eval_shape(lambda c: step(c)[1], carry))
+            return (state, key, best_cost, best_x, (ev.cost[:2], ev.constraints[:2], nan[:2])), rec
+
+        return jax.lax.cond(last, finish, step, (state, key, best_cost, best_x, final))
 
     return body
 
 
+def _final_pair(problem, final, best_x):
+    """The final iterate and ``best_x`` evaluated on their own (a batch of fewer than 2 samples)."""
+    ev, nan = sanitize(problem.evaluate(jnp.stack([final, best_x])))
+    return ev.cost, ev.constraints, nan
+
+
 def run(problem, method: Method, key, diagnostics: bool = False):
-    """The reverse process for one seed; pure and traceable. Returns a dict of arrays."""
+    """The reverse process for one seed; pure and traceable. Returns a dict of arrays.
+
+    One ``jax.lax.scan`` of S + 1 iterations (:func:`step_fn`): the S reverse steps and the
+    final pass, which evaluates the final iterate and the best late sample at the loop's own
+    call site of the evaluation. Methods drawing fewer than 2 samples a step get the final
+    pair evaluated after the loop instead.
+    """
     shape = tuple(problem.decision_shape)
     num_steps = method.num_steps
     window_start = num_steps - max(1, math.ceil(method.fallback_window * num_steps))
@@ -166,23 +226,33 @@ def run(problem, method: Method, key, diagnostics: bool = False):
     dtype = method.iterate(state).dtype
 
     body = step_fn(problem, method, window_start, diagnostics)
-    init = (state, key, jnp.asarray(jnp.inf, dtype), jnp.zeros(shape, dtype))
-    (state, _, best_cost, best_x), hist = jax.lax.scan(body, init, jnp.arange(num_steps))
+    best0 = (jnp.asarray(jnp.inf, dtype), jnp.zeros(shape, dtype))
+    _, pair_key = jax.random.split(key)
+    rows = jax.eval_shape(lambda: method.sample(state, jnp.asarray(0), pair_key, shape)).shape[0]
+    pair = jax.eval_shape(lambda: _final_pair(problem, best0[1], best0[1]))
+    init = (state, key, *best0, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), pair))
+    in_loop = rows >= 2
+    steps = jnp.arange(num_steps + 1 if in_loop else num_steps)
+    (state, _, best_cost, best_x, pair), hist = jax.lax.scan(body, init, steps)
+    if in_loop:
+        hist = jax.tree.map(lambda a: a[:num_steps], hist)
 
     final = method.iterate(state)
-    ev, final_nan = sanitize(problem.evaluate(jnp.stack([final, best_x])))
-    margins = aggregate_margin(ev.constraints)
+    if not in_loop:
+        pair = _final_pair(problem, final, best_x)
+    cost, constraints, final_nan = pair
+    margins = aggregate_margin(constraints)
     use_best, feasible, status = output_rule(
-        ev.cost[0], margins[0], ev.cost[1], margins[1], jnp.isfinite(best_cost), method.output_rule
+        cost[0], margins[0], cost[1], margins[1], jnp.isfinite(best_cost), method.output_rule
     )
     pick = jnp.where(use_best, 1, 0)
     decision = jnp.where(use_best, best_x, final)
     out = {
         "decision": decision,
-        "cost": ev.cost[pick],
+        "cost": cost[pick],
         "margin": margins[pick],
         "feasible": feasible,
-        "iterate_feasible": (margins[0] >= 0) & jnp.isfinite(ev.cost[0]),
+        "iterate_feasible": (margins[0] >= 0) & jnp.isfinite(cost[0]),
         "status": status,
         "nan_count": jnp.sum(hist.pop("nan_count")),
         "dead_steps": jnp.sum(hist["alive_fraction"] == 0),

@@ -81,19 +81,30 @@ class NativeBackend:
 
     # -- host side ---------------------------------------------------------
     def rollout_numpy(
-        self, controls: np.ndarray, with_qpos: bool = True, dtype=np.float64
+        self, controls: np.ndarray, with_qpos: bool = True, dtype=np.float64, active=None
     ) -> tuple[np.ndarray, np.ndarray | None]:
         """Host rollout. ``controls`` (B, H, nu) -> sensordata (B, H+1, ns), qpos (B, H+1, nq).
 
         Runs H+1 steps (the last with zero control): MuJoCo records the sensors
         of the state *before* each step, so the H+1 readings are those of x_0..x_H.
         The results are fresh arrays of ``dtype``; qpos is None unless ``with_qpos``.
+        ``active`` (B,) bool, optional: only those rows are simulated (the same values as in
+        a full call); the others are zeros.
         """
         controls = np.asarray(controls, dtype=np.float64)
         m = self.model
         if controls.ndim != 3 or controls.shape[-1] != m.nu:
             raise ValueError(f"controls must have shape (batch, horizon, {m.nu}), got {controls.shape}")
         b, h, _ = controls.shape
+        if active is not None and not np.all(active):
+            rows = np.flatnonzero(np.asarray(active, bool))
+            out = [np.zeros((b, h + 1, m.nsensordata), dtype), np.zeros((b, h + 1, m.nq), dtype)]
+            if rows.size:
+                part = self.rollout_numpy(controls[rows], with_qpos, dtype)
+                out[0][rows] = part[0]
+                if with_qpos:
+                    out[1][rows] = part[1]
+            return out[0], out[1] if with_qpos else None
         ctrl = np.zeros((b, h + 1, m.nu))
         ctrl[:, :h] = controls
         key = (b, h, with_qpos)
@@ -160,9 +171,12 @@ class NativeBackend:
         """JAX-traceable rollout: (..., H, nu) -> (sensordata (..., H+1, ns), qpos (..., H+1, nq))."""
         return self._callback(controls, with_qpos=True)
 
-    def sensordata(self, controls: jnp.ndarray) -> jnp.ndarray:
-        """Like :meth:`rollout` but only the sensordata (..., H+1, ns): no qpos is copied out."""
-        return self._callback(controls, with_qpos=False)[0]
+    def sensordata(self, controls: jnp.ndarray, active: jnp.ndarray | None = None) -> jnp.ndarray:
+        """Like :meth:`rollout` but only the sensordata (..., H+1, ns): no qpos is copied out.
+
+        ``active`` (...,) bool, optional: rows that are False are not simulated (zeros).
+        """
+        return self._callback(controls, with_qpos=False, active=active)[0]
 
     @property
     def initial_state_bits(self) -> np.ndarray:
@@ -209,7 +223,7 @@ class NativeBackend:
             vmap_method="expand_dims",
         )
 
-    def _callback(self, controls: jnp.ndarray, with_qpos: bool) -> tuple:
+    def _callback(self, controls: jnp.ndarray, with_qpos: bool, active: jnp.ndarray | None = None) -> tuple:
         """``rollout_numpy`` behind ``jax.pure_callback``; leading axes flattened into one batch."""
         m = self.model
         if controls.ndim < 2 or controls.shape[-1] != m.nu:
@@ -219,9 +233,11 @@ class NativeBackend:
         widths = (m.nsensordata, m.nq) if with_qpos else (m.nsensordata,)
         shapes = tuple(jax.ShapeDtypeStruct((*lead, h + 1, w), dtype) for w in widths)
 
-        def host(u):
+        def host(u, *on):
             u = np.asarray(u)
-            out = self.rollout_numpy(u.reshape(-1, h, m.nu), with_qpos=with_qpos, dtype=dtype)
+            rows = np.broadcast_to(np.asarray(on[0], bool), u.shape[:-2]).reshape(-1) if on else None
+            out = self.rollout_numpy(u.reshape(-1, h, m.nu), with_qpos=with_qpos, dtype=dtype, active=rows)
             return tuple(a.reshape(*u.shape[:-2], h + 1, w) for a, w in zip(out, widths, strict=False))
 
-        return jax.pure_callback(host, shapes, controls, vmap_method="expand_dims")
+        extra = () if active is None else (jnp.asarray(active, bool),)
+        return jax.pure_callback(host, shapes, controls, *extra, vmap_method="expand_dims")

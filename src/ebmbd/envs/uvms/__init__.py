@@ -53,7 +53,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ebmbd.backends import make_backend  # noqa: E402
-from ebmbd.envs.uvms import task  # noqa: E402
+from ebmbd.envs.uvms import geometry, task  # noqa: E402
 from ebmbd.problems import Evaluation  # noqa: E402
 
 MODEL_PATH = Path(__file__).with_name("uvms.xml")
@@ -187,7 +187,9 @@ class UVMSProblem:
     def evaluate(self, decisions: jnp.ndarray) -> Evaluation:
         """J (N,) and the per-part minima of g over x_0..x_H (N, 4) for decisions (N, H, 11)."""
         u = self.actions(decisions)
-        sens = self.backend.sensordata(u)
+        return self._evaluation(self.backend.sensordata(u), u)
+
+    def _evaluation(self, sens: jnp.ndarray, u: jnp.ndarray) -> Evaluation:
         cost = task.trajectory_cost(sens, u, self.geometry, self.control_weights)
         cons = jnp.min(task.clearance(sens, self.geometry), axis=-2)
         return Evaluation(cost, cons)
@@ -195,9 +197,15 @@ class UVMSProblem:
     def evaluate_live(self, decisions: jnp.ndarray, dead_below: jnp.ndarray) -> Evaluation:
         """:meth:`evaluate`, but rows dead for good are no longer simulated (native backend).
 
-        The rollout runs in ``segments`` pieces of L = ⌈(H+1)/segments⌉ steps (the last one
+        ``dead_below``: a level per row, (N,), or one for all. A row whose level is +inf is
+        dead from the start and is not simulated at all (its J and g are not those of its
+        trajectory; the solver reads neither); the solver uses this for the rows of its last
+        evaluation that it does not read. The other rows get the J and g of :meth:`evaluate`,
+        bit for bit, unless ``skip_dead`` is on:
+
+        The rollout then runs in ``segments`` pieces of L = ⌈(H+1)/segments⌉ steps (the last one
         shorter: only the H+1 steps are simulated), each continued from the last one's full
-        physics state. A row whose clearance is <= ``dead_below``
+        physics state. A row whose clearance is <= its level
         (the solver passes -c_s, where the barrier gives the sample weight exactly 0) at any
         state of a segment is not simulated after that segment: its later states repeat the
         last one simulated. Its constraint entries are still <= ``dead_below``; its cost is
@@ -206,10 +214,14 @@ class UVMSProblem:
         bit, and g to float32 rounding (XLA compiles the clearance for segment-shaped arrays).
         """
         segment = getattr(self.backend, "segment", None)
-        if segment is None or not self.skip_dead:  # off, or MJX: one batched rollout
+        if segment is None:  # MJX: one batched rollout
             return self.evaluate(decisions)
         u = self.actions(decisions)
         lead, h = u.shape[:-2], u.shape[-2]
+        threshold = jnp.broadcast_to(jnp.asarray(dead_below, u.dtype), lead)
+        needed = threshold < jnp.inf
+        if not self.skip_dead:
+            return self._evaluation(self.backend.sensordata(u, active=needed), u)
         length = -(-(h + 1) // self.segments)
         steps = length * self.segments
         ctrl = jnp.concatenate([u, jnp.zeros((*lead, steps - h, u.shape[-1]), u.dtype)], axis=-2)
@@ -217,7 +229,6 @@ class UVMSProblem:
         x0 = jnp.asarray(self.backend.initial_state_bits)
         bits = jnp.broadcast_to(x0, (*lead, x0.shape[0]))
         ns = self.backend.model.nsensordata
-        threshold = jnp.asarray(dead_below, u.dtype)
 
         def piece(carry, c_and_steps):
             bits, last, alive = carry
@@ -225,11 +236,11 @@ class UVMSProblem:
             sens, new_bits = segment(c, bits, alive, n)
             sens = jnp.where(alive[..., None, None], sens, last[..., None, :])
             g = task.clearance(sens, self.geometry)  # (..., L, 4)
-            alive = alive & jnp.all(jnp.min(g, axis=-1) > threshold, axis=-1)
+            alive = alive & jnp.all(jnp.min(g, axis=-1) > threshold[..., None], axis=-1)
             bits = jnp.where(alive[..., None], new_bits, bits)
             return (bits, sens[..., -1, :], alive), (sens, g)
 
-        init = (bits, jnp.zeros((*lead, ns), u.dtype), jnp.ones(lead, bool))
+        init = (bits, jnp.zeros((*lead, ns), u.dtype), needed)
         valid = jnp.asarray([min(length, h + 1 - i * length) for i in range(self.segments)], jnp.int32)
         _, (sens, g) = jax.lax.scan(piece, init, (ctrl, valid))
         sens = jnp.moveaxis(sens, 0, -3).reshape(*lead, steps, ns)[..., : h + 1, :]
@@ -237,13 +248,33 @@ class UVMSProblem:
         cost = task.trajectory_cost(sens, u, self.geometry, self.control_weights)
         return Evaluation(cost, jnp.min(g, axis=-2))
 
+    def _state_clearance(self, sens: jnp.ndarray) -> jnp.ndarray:
+        """min over the parts of g at each state, (..., T), from sensordata (..., T, ns).
+
+        With the native backend (whose rollouts run on the host already) it is computed on the
+        host in NumPy, behind ``jax.pure_callback``: the solver then compiles the clearance
+        once, in ``evaluate``, instead of a second time for ``outputs``. The values are those of
+        the JAX clearance to float32 rounding (``tests/test_uvms_model.py``); MJX keeps JAX.
+        """
+        if not hasattr(self.backend, "rollout_numpy"):
+            return jnp.min(task.clearance(sens, self.geometry), axis=-1)
+
+        def host(s):
+            s = np.asarray(s)
+            with np.errstate(all="ignore"):  # NaN states give NaN, as in JAX
+                g = task.clearance(s, self.geometry, xp=geometry.HOST_NUMPY)
+            return np.min(g, axis=-1).astype(s.dtype, copy=False)
+
+        shape = jax.ShapeDtypeStruct(sens.shape[:-1], sens.dtype)
+        return jax.pure_callback(host, shape, sens, vmap_method="expand_dims")
+
     def outputs(self, decision: jnp.ndarray) -> dict[str, jnp.ndarray]:
         """``actions`` (H, 11), ``states`` qpos (H+1, 10), ``wrist`` (H+1, 3), ``clearance`` (H+1,),
         ``success``, ``final_inside`` (wrist in the box at x_H), ``final_distance`` ‖ξ_w - r_t‖ at x_H."""
         u = self.actions(decision)
         sens, qpos = self.backend.rollout(u[None])
         sens, qpos = sens[0], qpos[0]
-        clear = jnp.min(task.clearance(sens, self.geometry), axis=-1)
+        clear = self._state_clearance(sens)
         wrist = task.sensor(sens, self.geometry, "wrist_pos")
         inside = task.wrist_inside(sens, self.geometry)[-1]
         return {

@@ -38,6 +38,29 @@ import numpy as np
 _BIG = 1e6
 
 
+class _HostNumpy:
+    """NumPy with JAX's promotion of Python scalars, as ``xp`` for host computations.
+
+    NumPy already keeps an array's float32 in ``array op 1.0`` (NEP 50), but ``np.where(c, 1.0, 0.0)``
+    with no array operand is float64 where ``jnp.where`` is float32: this ``where`` gives such
+    results the default float dtype of JAX (float32), so a NumPy computation keeps the dtypes,
+    and therefore the rounding, of the traced one.
+    """
+
+    def __getattr__(self, name: str):
+        return getattr(np, name)
+
+    @staticmethod
+    def where(condition, x, y):
+        arrays = [v for v in (x, y) if isinstance(v, np.ndarray | np.generic)]
+        dtype = np.result_type(*arrays) if arrays else np.float32
+        return np.where(condition, x, y).astype(dtype, copy=False)
+
+
+#: ``xp`` for the distances on the host: ``task.clearance(sens, geo, xp=geometry.HOST_NUMPY)``.
+HOST_NUMPY = _HostNumpy()
+
+
 def box_sdf(x: jnp.ndarray, half: jnp.ndarray) -> jnp.ndarray:
     """Signed distance of points ``x`` (..., 3), in the box frame, to boxes of half sizes ``half``."""
     q = jnp.abs(x) - half
@@ -86,20 +109,20 @@ class Direction(NamedTuple):
     cross_inverse_norm: list  # 1 / |d x e_k| (0 where it is 0)
 
 
-def direction(d: list) -> Direction:
+def direction(d: list, xp=jnp) -> Direction:
     """:class:`Direction` of segment directions given as 3 arrays of one shape."""
-    nonzero = [jnp.abs(di) > 1e-12 for di in d]
-    inverse = [1.0 / jnp.where(nz, di, 1.0) for nz, di in zip(nonzero, d, strict=True)]
+    nonzero = [xp.abs(di) > 1e-12 for di in d]
+    inverse = [1.0 / xp.where(nz, di, 1.0) for nz, di in zip(nonzero, d, strict=True)]
     cross = ((0.0, d[2], -d[1]), (-d[2], 0.0, d[0]), (d[1], -d[0], 0.0))
     ok, inv_norm = [], []
     for axis in cross:
-        norm = jnp.sqrt(sum(jnp.square(c) for c in axis if not isinstance(c, float)))
+        norm = xp.sqrt(sum(xp.square(c) for c in axis if not isinstance(c, float)))
         ok.append(norm > 1e-9)
-        inv_norm.append(jnp.where(ok[-1], 1.0 / jnp.where(ok[-1], norm, 1.0), 0.0))
+        inv_norm.append(xp.where(ok[-1], 1.0 / xp.where(ok[-1], norm, 1.0), 0.0))
     return Direction(list(d), nonzero, inverse, cross, ok, inv_norm)
 
 
-def _segment_box_soa(a: list, seg: Direction, h: list) -> jnp.ndarray:
+def _segment_box_soa(a: list, seg: Direction, h: list, xp=jnp) -> jnp.ndarray:
     """:func:`segment_box_distance` on coordinates given as 3 separate arrays each.
 
     Args:
@@ -111,59 +134,57 @@ def _segment_box_soa(a: list, seg: Direction, h: list) -> jnp.ndarray:
     fuses into one vectorised loop (about 10 times faster than a trailing axis of 3).
     """
     d, nz, inv = seg.d, seg.nonzero, seg.inverse
-    t_p = [jnp.where(nz[i], (h[i] - a[i]) * inv[i], 0.0) for i in range(3)]
-    t_m = [jnp.where(nz[i], (-h[i] - a[i]) * inv[i], 0.0) for i in range(3)]
-    zero = jnp.zeros_like(a[0] + d[0])
+    t_p = [xp.where(nz[i], (h[i] - a[i]) * inv[i], 0.0) for i in range(3)]
+    t_m = [xp.where(nz[i], (-h[i] - a[i]) * inv[i], 0.0) for i in range(3)]
+    zero = xp.zeros_like(a[0] + d[0])
     one = zero + 1.0
     lo, hi = zero, one
     # The ends 0 and 1 need no slope test: lo = 0, hi = 1 already bound the interval, and
     # if f'(0) >= 0 (f'(1) < 0) the closed form below clips to that end by convexity.
-    for k in [jnp.clip(t, 0.0, 1.0) for t in t_p + t_m]:
+    for k in [xp.clip(t, 0.0, 1.0) for t in t_p + t_m]:
         slope = zero  # f'(k) / 2 = Σ_i (x_i - clip(x_i, -h_i, h_i)) d_i
         for i in range(3):
             x = a[i] + k * d[i]
-            slope = slope + (x - jnp.clip(x, -h[i], h[i])) * d[i]
-        lo = jnp.where(slope < 0, jnp.maximum(lo, k), lo)
-        hi = jnp.where(slope >= 0, jnp.minimum(hi, k), hi)
-    hi = jnp.maximum(hi, lo)
+            slope = slope + (x - xp.clip(x, -h[i], h[i])) * d[i]
+        lo = xp.where(slope < 0, xp.maximum(lo, k), lo)
+        hi = xp.where(slope >= 0, xp.minimum(hi, k), hi)
+    hi = xp.maximum(hi, lo)
     mid = 0.5 * (lo + hi)
     num, den = zero, zero
     for i in range(3):
         x = a[i] + mid * d[i]
-        side = jnp.where(x > h[i], 1.0, jnp.where(x < -h[i], -1.0, 0.0))
+        side = xp.where(x > h[i], 1.0, xp.where(x < -h[i], -1.0, 0.0))
         active = side != 0.0
-        num = num + jnp.where(active, (a[i] - side * h[i]) * d[i], 0.0)
-        den = den + jnp.where(active, d[i] * d[i], 0.0)
-    t = jnp.where(den > 1e-18, -num / jnp.where(den > 1e-18, den, 1.0), mid)
-    t = jnp.clip(t, lo, hi)
+        num = num + xp.where(active, (a[i] - side * h[i]) * d[i], 0.0)
+        den = den + xp.where(active, d[i] * d[i], 0.0)
+    t = xp.where(den > 1e-18, -num / xp.where(den > 1e-18, den, 1.0), mid)
+    t = xp.clip(t, lo, hi)
     # The part of the segment inside all three slabs, [enter, leave], and its middle.
     enter, leave = zero, one
     for i in range(3):
-        enter = jnp.where(nz[i], jnp.maximum(enter, jnp.minimum(t_p[i], t_m[i])), enter)
-        leave = jnp.where(nz[i], jnp.minimum(leave, jnp.maximum(t_p[i], t_m[i])), leave)
-    enter = jnp.clip(enter, 0.0, 1.0)
-    inner = 0.5 * (enter + jnp.maximum(jnp.clip(leave, 0.0, 1.0), enter))
+        enter = xp.where(nz[i], xp.maximum(enter, xp.minimum(t_p[i], t_m[i])), enter)
+        leave = xp.where(nz[i], xp.minimum(leave, xp.maximum(t_p[i], t_m[i])), leave)
+    enter = xp.clip(enter, 0.0, 1.0)
+    inner = 0.5 * (enter + xp.maximum(xp.clip(leave, 0.0, 1.0), enter))
 
     def sdf(t):
-        q = [jnp.abs(a[i] + t * d[i]) - h[i] for i in range(3)]
-        out = jnp.sqrt(
-            jnp.maximum(q[0], 0.0) ** 2 + jnp.maximum(q[1], 0.0) ** 2 + jnp.maximum(q[2], 0.0) ** 2
-        )
-        return out + jnp.minimum(jnp.maximum(jnp.maximum(q[0], q[1]), q[2]), 0.0)
+        q = [xp.abs(a[i] + t * d[i]) - h[i] for i in range(3)]
+        out = xp.sqrt(xp.maximum(q[0], 0.0) ** 2 + xp.maximum(q[1], 0.0) ** 2 + xp.maximum(q[2], 0.0) ** 2)
+        return out + xp.minimum(xp.maximum(xp.maximum(q[0], q[1]), q[2]), 0.0)
 
-    outside = jnp.minimum(sdf(t), sdf(inner))
+    outside = xp.minimum(sdf(t), sdf(inner))
     # Inside contact: minus the penetration depth, the smallest overlap over the separating axes
     # of a segment and a box (the 3 face normals and the 3 cross products d x e_k). It tells
     # how far the segment must move to get out (for an arm link through a wall next to the
     # window: the distance to the window's edge), so it grows smoothly with the penetration.
     b = [a[i] + d[i] for i in range(3)]
-    depths = [jnp.minimum(jnp.maximum(a[i], b[i]) + h[i], h[i] - jnp.minimum(a[i], b[i])) for i in range(3)]
+    depths = [xp.minimum(xp.maximum(a[i], b[i]) + h[i], h[i] - xp.minimum(a[i], b[i])) for i in range(3)]
     for axis, ok, inv_norm in zip(seg.cross, seg.cross_ok, seg.cross_inverse_norm, strict=True):
-        radius = sum(h[i] * jnp.abs(axis[i]) for i in range(3) if not isinstance(axis[i], float))
+        radius = sum(h[i] * xp.abs(axis[i]) for i in range(3) if not isinstance(axis[i], float))
         proj = sum(a[i] * axis[i] for i in range(3) if not isinstance(axis[i], float))
-        depths.append(jnp.where(ok, (radius - jnp.abs(proj)) * inv_norm, jnp.inf))
-    penetration = functools.reduce(jnp.minimum, depths)
-    return jnp.where(outside > 0, outside, -jnp.maximum(penetration, 0.0))
+        depths.append(xp.where(ok, (radius - xp.abs(proj)) * inv_norm, xp.inf))
+    penetration = functools.reduce(xp.minimum, depths)
+    return xp.where(outside > 0, outside, -xp.maximum(penetration, 0.0))
 
 
 def capsule_box_distance(
@@ -183,7 +204,13 @@ def capsule_box_distance(
 
 
 def capsule_boxes_distance(
-    centre: list, axis: list, half_length: float, radius: float, box_centre: np.ndarray, box_half: np.ndarray
+    centre: list,
+    axis: list,
+    half_length: float,
+    radius: float,
+    box_centre: np.ndarray,
+    box_half: np.ndarray,
+    xp=jnp,
 ) -> jnp.ndarray:
     """Signed distance of capsules to the nearest of W static axis-aligned boxes, structure of arrays.
 
@@ -198,22 +225,22 @@ def capsule_boxes_distance(
     vectorised along the capsules' own (long) axis; a trailing axis of W would vectorise
     poorly. The terms of the capsule's direction are shared by every box.
     """
-    seg = direction([2.0 * half_length * axis[i] for i in range(3)])
+    seg = direction([2.0 * half_length * axis[i] for i in range(3)], xp)
     start = [centre[i] - half_length * axis[i] for i in range(3)]
-    box_centre, box_half = _columns(box_centre, start[0]), _columns(box_half, start[0])
-    dist = _segment_box_soa([start[i] - box_centre[i] for i in range(3)], seg, box_half)
-    return jnp.min(dist, axis=0) - radius
+    box_centre, box_half = _columns(box_centre, start[0], xp), _columns(box_half, start[0], xp)
+    dist = _segment_box_soa([start[i] - box_centre[i] for i in range(3)], seg, box_half, xp)
+    return xp.min(dist, axis=0) - radius
 
 
-def _columns(points: np.ndarray, like: jnp.ndarray) -> list:
+def _columns(points: np.ndarray, like: jnp.ndarray, xp=jnp) -> list:
     """(K, 3) constants -> 3 arrays (K, 1, ..., 1) of ``like``'s dtype, broadcasting as (K, *like.shape).
 
     The K boxes (or corners, or edges) go on a new leading axis: every operation is then
     one elementwise pass over (K, *like.shape), vectorised along the long last axis.
     """
     points = np.asarray(points, np.float64)
-    shape = (points.shape[0],) + (1,) * jnp.ndim(like)
-    return [jnp.asarray(points[:, i].reshape(shape), jnp.result_type(like)) for i in range(3)]
+    shape = (points.shape[0],) + (1,) * xp.ndim(like)
+    return [xp.asarray(points[:, i].reshape(shape), xp.result_type(like)) for i in range(3)]
 
 
 def box_corners(half: np.ndarray) -> np.ndarray:
@@ -251,7 +278,9 @@ def box_box_distance(
     return box_box_distance_soa(c, r, half, box_centre, box_half)
 
 
-def box_box_distance_soa(c: list, r: list, half: np.ndarray, box_centre: np.ndarray, box_half: np.ndarray):
+def box_box_distance_soa(
+    c: list, r: list, half: np.ndarray, box_centre: np.ndarray, box_half: np.ndarray, xp=jnp
+):
     """:func:`box_box_distance` on a structure of arrays: ``c`` is 3 arrays (...,), ``r`` 3 x 3 of them."""
     bc = np.asarray(box_centre, np.float64)
     box_h = [float(x) for x in box_half]
@@ -262,19 +291,19 @@ def box_box_distance_soa(c: list, r: list, half: np.ndarray, box_centre: np.ndar
     # R (e - s) = 2 h_j R[:, j]. The 4 edges along the box's axis j share that direction and
     # are measured together, on a leading axis of 4.
     for j in range(3):
-        seg = direction([2.0 * float(half[j]) * r[i][j] for i in range(3)])
+        seg = direction([2.0 * float(half[j]) * r[i][j] for i in range(3)], xp)
         along = [int(np.flatnonzero(e != s)[0]) == j for s, e in zip(starts, ends, strict=True)]
-        s_j = _columns(starts[np.array(along)], like)
-        start = [c[i] - bc[i] + sum(r[i][k] * s_j[k] for k in range(3)) for i in range(3)]
-        parts.append(jnp.min(_segment_box_soa(start, seg, box_h), axis=0))
+        s_j = _columns(starts[np.array(along)], like, xp)
+        start = [c[i] - float(bc[i]) + sum(r[i][k] * s_j[k] for k in range(3)) for i in range(3)]
+        parts.append(xp.min(_segment_box_soa(start, seg, box_h, xp), axis=0))
     # Corners of the static box, in the moving box frame: R^T (p - c), on a leading axis of 8.
     # Every closest pair not involving an edge of the moving box involves a corner of the
     # static box (corner to face).
-    p = _columns(box_corners(box_half) + bc, like)
-    q = [jnp.abs(sum(r[i][j] * (p[i] - c[i]) for i in range(3))) - float(half[j]) for j in range(3)]
-    outside = jnp.sqrt(sum(jnp.maximum(qj, 0.0) ** 2 for qj in q))
-    parts.append(jnp.min(outside + jnp.minimum(jnp.maximum(jnp.maximum(q[0], q[1]), q[2]), 0.0), axis=0))
-    return functools.reduce(jnp.minimum, parts)
+    p = _columns(box_corners(box_half) + bc, like, xp)
+    q = [xp.abs(sum(r[i][j] * (p[i] - c[i]) for i in range(3))) - float(half[j]) for j in range(3)]
+    outside = xp.sqrt(sum(xp.maximum(qj, 0.0) ** 2 for qj in q))
+    parts.append(xp.min(outside + xp.minimum(xp.maximum(xp.maximum(q[0], q[1]), q[2]), 0.0), axis=0))
+    return functools.reduce(xp.minimum, parts)
 
 
 def quat_to_mat(q: jnp.ndarray) -> jnp.ndarray:

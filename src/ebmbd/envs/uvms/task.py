@@ -109,15 +109,19 @@ def sensor(sens: jnp.ndarray, geo: TaskGeometry, name: str) -> jnp.ndarray:
     return sens[..., start : start + size]
 
 
-def clearance(sens: jnp.ndarray, geo: TaskGeometry) -> jnp.ndarray:
+def clearance(sens: jnp.ndarray, geo: TaskGeometry, xp=jnp) -> jnp.ndarray:
     """Signed distances per state and robot part, (..., T, 4): hull, housing, upper arm, forearm.
 
     The hull is measured against the box's convex outer shell (a lower bound
     on its distance to the walls, exact unless a hull corner enters the
     window, which is smaller than the hull); the capsules against each wall.
+
+    ``xp`` is the array module the distances are computed with: ``jax.numpy`` (traceable), or
+    ``numpy`` for a host computation on NumPy arrays, which gives the same values to float
+    rounding (the same operations in the same order, evaluated by NumPy instead of XLA).
     """
     # One flat array per reading: XLA vectorises elementwise code on them well.
-    coords = jnp.moveaxis(sens, -1, 0).reshape(sens.shape[-1], -1)
+    coords = xp.moveaxis(sens, -1, 0).reshape(sens.shape[-1], -1)
 
     def reading(name: str) -> list:
         start, size = geo.slices[name]
@@ -129,6 +133,7 @@ def clearance(sens: jnp.ndarray, geo: TaskGeometry) -> jnp.ndarray:
         geo.hull_half,
         geo.shell_centre,
         geo.shell_half,
+        xp,
     )
     caps = [
         geometry.capsule_boxes_distance(
@@ -138,10 +143,11 @@ def clearance(sens: jnp.ndarray, geo: TaskGeometry) -> jnp.ndarray:
             float(geo.capsule_radius[i]),
             geo.wall_centre,
             geo.wall_half,
+            xp,
         )
         for i, c in enumerate(CAPSULES)
     ]
-    return jnp.stack([hull, *caps], axis=-1).reshape(*sens.shape[:-1], len(CONSTRAINT_NAMES))
+    return xp.stack([hull, *caps], axis=-1).reshape(*sens.shape[:-1], len(CONSTRAINT_NAMES))
 
 
 def _norm(v: jnp.ndarray) -> jnp.ndarray:
