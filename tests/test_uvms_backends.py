@@ -265,3 +265,55 @@ def test_only_schedules_that_do_not_read_the_samples_skip_the_dead():
     adaptive = ebmbd.EBMBD()
     assert adaptive.dead_threshold(adaptive.init((4, 2), jax.random.PRNGKey(0)), k) is None
     assert ebmbd.MBD().dead_threshold(state, k) is None
+
+
+def test_outputs_clearance_on_the_host_equals_the_jax_clearance():
+    """``outputs`` computes the clearance in NumPy on the host: the JAX values to float32 rounding."""
+    problem = uvms.problem()
+    y = _decisions(16, problem.horizon, seed=0) * 1.5
+    sens, _ = problem.backend.rollout(problem.actions(y))
+    want = np.asarray(jax.jit(lambda s: jnp.min(task.clearance(s, problem.geometry), axis=-1))(sens))
+    outs = jax.jit(jax.vmap(problem.outputs))(y)
+    got = np.asarray(outs["clearance"])
+    assert got.dtype == np.float32 and got.shape == (16, problem.horizon + 1)
+    assert np.any(want < 0) and np.any(want > 0)  # contacts and clear states both occur
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(outs["success"], outs["final_inside"] & (np.min(want, axis=-1) >= 0))
+    with_nan = jax.jit(problem.outputs)(y[0].at[3, 0].set(jnp.nan))  # NaN controls: no error
+    assert np.asarray(with_nan["clearance"]).shape == (problem.horizon + 1,)
+
+
+def test_the_compiled_uvms_solve_holds_one_clearance_and_simulates_two_extra_rows(monkeypatch):
+    """One trace of the JAX clearance (the loop's evaluation); the final pass simulates only the
+    final iterate and the best sample, and ``outputs`` the returned decision."""
+    from functools import partial
+
+    from ebmbd.solver import _keys, run
+
+    problem = uvms.problem(horizon=6)
+    method = ebmbd.EBMBD(num_samples=8, num_steps=3, barrier=ebmbd.EmergingBarrier(c_max=0.1))
+    assert method.dead_threshold(method.init((6, 11), jax.random.PRNGKey(0)), jnp.asarray(0)) is not None
+    traced = []
+    clearance = task.clearance
+
+    def counting(sens, geo, xp=jnp):
+        traced.append(xp is jnp)
+        return clearance(sens, geo, xp)
+
+    monkeypatch.setattr(task, "clearance", counting)
+    jax.jit(partial(run, problem, method)).lower(_keys([0])[0])
+    assert sum(traced) == 1
+    rows = []
+    rollout = problem.backend.rollout_numpy
+
+    def count_rows(controls, with_qpos=True, dtype=np.float64, active=None):
+        if active is None or np.all(active):  # a partial call rolls out its rows in a nested call
+            rows.append(len(controls))
+        return rollout(controls, with_qpos, dtype, active)
+
+    monkeypatch.setattr(problem.backend, "rollout_numpy", count_rows)
+    res = ebmbd.solve(problem, method, seed=0)
+    assert rows == [8] * 3 + [2, 1]
+    assert np.isfinite(res.cost) and res.states.shape == (7, 10)
+    again = jax.jit(problem.evaluate)(jnp.asarray(res.decision)[None])
+    np.testing.assert_allclose(res.cost, again.cost[0], rtol=1e-5)

@@ -103,18 +103,18 @@ def output_rule(
 def step_fn(problem, method: Method, window_start: int, diagnostics: bool = False):
     """One iteration of the solver's ``jax.lax.scan``: a reverse step, or the final pass.
 
-    Iterations k = 0..S-1 are the reverse steps, k = S (with S = ``method.num_steps``) is
-    the final pass. The carry is ``(state, key, best_cost, best_x, final)``: the method's
-    state, the random key, the lowest cost and decision of the feasible samples seen from
-    step ``window_start`` on, and ``final``, the final pass's evaluation of the final
-    iterate and of ``best_x`` (cost (2,), constraints (2, K), NaN flags (2,); zeros until
-    the final pass). A reverse step draws samples, evaluates them, marks NaN rows dead,
+    Iterations k = 0..S-1 are the reverse steps, k = S (S = ``method.num_steps``) is the
+    final pass. The carry is ``(state, key, best_cost, best_x)``: the method's state, the
+    random key, and the lowest cost and decision of the feasible samples seen from step
+    ``window_start`` on. A reverse step draws samples, evaluates them, marks NaN rows dead,
     updates the method state and returns one history record. The final pass puts the final
     iterate and ``best_x`` in rows 0 and 1 of the sample batch (the other rows copy row 0),
-    evaluates the batch, stores those two rows in ``final`` and leaves everything else as
-    it was; its history record is dropped. So the compiled solve contains the problem's
-    evaluation once, at one call site, which makes it compile about as fast as the
-    evaluation plus the method, instead of once per trace of the evaluation.
+    evaluates the batch and leaves the carry as it was; its history record is zeros, which
+    :func:`run` drops. Every record also holds ``final_pair``, the cost (2,), constraints
+    (2, K) and NaN flags (2,) of the batch's first two rows, which :func:`run` reads from
+    the final pass. So the compiled solve holds the problem's evaluation at one call site,
+    and XLA compiles it once, not once per call. With fewer than 2 samples a step there is
+    no final pass (no ``final_pair``).
 
     Where the problem has ``evaluate_live(decisions, dead_below)`` and the method a
     ``dead_threshold`` for the step, the samples are evaluated with it, ``dead_below`` one
@@ -130,7 +130,7 @@ def step_fn(problem, method: Method, window_start: int, diagnostics: bool = Fals
     live = getattr(problem, "evaluate_live", None)
 
     def reverse_step(carry, k, samples, ev, nan):
-        state, key, best_cost, best_x, final = carry
+        state, key, best_cost, best_x = carry
         offset, hardness = method.relaxation(state, k)
         feasible = feasible_mask(ev)
 
@@ -158,7 +158,7 @@ def step_fn(problem, method: Method, window_start: int, diagnostics: bool = Fals
             rec["iterate_margin"] = aggregate_margin(it.constraints)[0]
             rec["iterate_cost"] = it.cost[0]
             rec["iterates"] = x
-        return (state, key, best_cost, best_x, final), rec
+        return (state, key, best_cost, best_x), rec
 
     def evaluate(state, k, samples, final_pass):
         threshold = method.dead_threshold(state, k) if live is not None else None
@@ -171,8 +171,9 @@ def step_fn(problem, method: Method, window_start: int, diagnostics: bool = Fals
         return sanitize(live(samples, level))
 
     def body(carry, k):
-        state, key, best_cost, best_x, final = carry
+        state, key, best_cost, best_x = carry
         key, sample_key = jax.random.split(key)
+        carry = (state, key, best_cost, best_x)
 
         def draw():
             return method.sample(state, k, sample_key, shape)
@@ -181,7 +182,7 @@ def step_fn(problem, method: Method, window_start: int, diagnostics: bool = Fals
         if struct.shape[0] < 2:  # no room for the final pair: ``run`` evaluates it after the loop
             samples = draw()
             ev, nan = evaluate(state, k, samples, None)
-            return reverse_step((state, key, best_cost, best_x, final), k, samples, ev, nan)
+            return reverse_step(carry, k, samples, ev, nan)
         last = k == num_steps
 
         def pack():
@@ -195,19 +196,13 @@ def step_fn(problem, method: Method, window_start: int, diagnostics: bool = Fals
             return reverse_step(carry, k, samples, ev, nan)
 
         def finish(carry):
-            state, key, best_cost, best_x, _ = carry
-            rec = jax.tree.map(jnp.zeros_like, jax.eval_shape(lambda c: step(c)[1], carry))
-            return (state, key, best_cost, best_x, (ev.cost[:2], ev.constraints[:2], nan[:2])), rec
+            return carry, jax.tree.map(jnp.zeros_like, jax.eval_shape(lambda c: step(c)[1], carry))
 
-        return jax.lax.cond(last, finish, step, (state, key, best_cost, best_x, final))
+        carry, rec = jax.lax.cond(last, finish, step, carry)
+        rec["final_pair"] = (ev.cost[:2], ev.constraints[:2], nan[:2])
+        return carry, rec
 
     return body
-
-
-def _final_pair(problem, final, best_x):
-    """The final iterate and ``best_x`` evaluated on their own (a batch of fewer than 2 samples)."""
-    ev, nan = sanitize(problem.evaluate(jnp.stack([final, best_x])))
-    return ev.cost, ev.constraints, nan
 
 
 def run(problem, method: Method, key, diagnostics: bool = False):
@@ -215,8 +210,8 @@ def run(problem, method: Method, key, diagnostics: bool = False):
 
     One ``jax.lax.scan`` of S + 1 iterations (:func:`step_fn`): the S reverse steps and the
     final pass, which evaluates the final iterate and the best late sample at the loop's own
-    call site of the evaluation. Methods drawing fewer than 2 samples a step get the final
-    pair evaluated after the loop instead.
+    call site of the evaluation. With fewer than 2 samples a step the scan has the S steps
+    and the final pair is evaluated after it.
     """
     shape = tuple(problem.decision_shape)
     num_steps = method.num_steps
@@ -226,21 +221,18 @@ def run(problem, method: Method, key, diagnostics: bool = False):
     dtype = method.iterate(state).dtype
 
     body = step_fn(problem, method, window_start, diagnostics)
-    best0 = (jnp.asarray(jnp.inf, dtype), jnp.zeros(shape, dtype))
-    _, pair_key = jax.random.split(key)
-    rows = jax.eval_shape(lambda: method.sample(state, jnp.asarray(0), pair_key, shape)).shape[0]
-    pair = jax.eval_shape(lambda: _final_pair(problem, best0[1], best0[1]))
-    init = (state, key, *best0, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), pair))
-    in_loop = rows >= 2
-    steps = jnp.arange(num_steps + 1 if in_loop else num_steps)
-    (state, _, best_cost, best_x, pair), hist = jax.lax.scan(body, init, steps)
-    if in_loop:
-        hist = jax.tree.map(lambda a: a[:num_steps], hist)
+    init = (state, key, jnp.asarray(jnp.inf, dtype), jnp.zeros(shape, dtype))
+    rows = jax.eval_shape(lambda: method.sample(state, jnp.asarray(0), key, shape)).shape[0]
+    final_pass = rows >= 2
+    (state, _, best_cost, best_x), hist = jax.lax.scan(body, init, jnp.arange(num_steps + final_pass))
 
     final = method.iterate(state)
-    if not in_loop:
-        pair = _final_pair(problem, final, best_x)
-    cost, constraints, final_nan = pair
+    if final_pass:
+        cost, constraints, final_nan = (a[-1] for a in hist.pop("final_pair"))
+        hist = jax.tree.map(lambda a: a[:num_steps], hist)
+    else:
+        ev, final_nan = sanitize(problem.evaluate(jnp.stack([final, best_x])))
+        cost, constraints = ev
     margins = aggregate_margin(constraints)
     use_best, feasible, status = output_rule(
         cost[0], margins[0], cost[1], margins[1], jnp.isfinite(best_cost), method.output_rule
