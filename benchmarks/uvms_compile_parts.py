@@ -1,10 +1,13 @@
 """Compile cost of each trace of the UVMS evaluation: ``python benchmarks/uvms_compile_parts.py``.
 
-The solver traces ``problem.evaluate`` for the step's N samples and for the final pair, and
-``problem.outputs`` for the returned decision. This compiles each of the three alone (the
-lowered program's StableHLO lines, CPU and wall seconds of the compile) and then the whole
-solve of Table II's EB-MBD at the fast budget, so that the share of the traces in the solve's
-compile time can be read off. CPU seconds are the figure to compare on a shared machine.
+The solver traces ``problem.evaluate`` once, for the step's N samples (the final pair is
+evaluated in a last pass through the loop), and ``problem.outputs`` for the returned decision;
+earlier versions of the library also traced ``evaluate`` for the final pair on its own (2 rows).
+This compiles each of the three alone (the lowered program's StableHLO lines, CPU and wall
+seconds of the compile) and then the whole solve of Table II's EB-MBD at the fast budget, so
+that the share of the traces in the solve's compile time can be read off. CPU seconds are
+the figure to compare on a shared machine; run it with another version first on the path
+(``PYTHONPATH=../old/src``) to compare.
 """
 
 from __future__ import annotations

@@ -13,6 +13,15 @@ Every problem exposes the same small protocol, which is all the solver uses:
 * optionally ``compiler_options``: a dict of XLA options the solver's loop is
   compiled with on a CPU, added to ``ebmbd._devices.compiler_options``'s
   defaults (the closed-form 2D evaluator uses it; measure first).
+* optionally ``evaluate_live(decisions, dead_below)``: ``evaluate`` with one level per
+  row, ``dead_below`` (N,). A row whose g falls to <= its level is dead for good (the
+  solver reads nothing of it), so the problem may stop simulating it; a row at +inf need
+  not be simulated at all. The other rows get ``evaluate``'s values. The solver uses it
+  where the method has a ``dead_threshold`` (the UVMS task implements it).
+
+The solver calls ``evaluate`` at one place in its loop: the final iterate and the best
+late sample are evaluated in a last pass through the loop, in the sample batch, so a
+problem's evaluation is compiled once per solve (``ebmbd.solver.step_fn``).
 
 Backends (pure JAX, native MuJoCo, MJX) are alternative implementations of
 ``evaluate``/``outputs``; the algorithm never changes.

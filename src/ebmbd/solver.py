@@ -4,7 +4,9 @@ The loop is one ``jax.lax.scan`` over reverse steps, jitted once per
 (problem, method, batch size) and cached. Each step: draw samples (method
 hook), evaluate them in one batch (problem/backend), treat NaN rows as dead,
 update the method state (hook), record the history, and remember the best
-feasible sample seen in the last ``fallback_window`` of the steps.
+feasible sample seen in the last ``fallback_window`` of the steps. A last pass
+through the loop evaluates the final iterate and that sample in the sample batch,
+so the compiled solve holds the problem's evaluation once (:func:`step_fn`).
 
 Output rule (a documented deviation from the paper, which returns the
 weighted-mean iterate unconditionally): return the final iterate if it is
