@@ -4,7 +4,9 @@ The loop is one ``jax.lax.scan`` over reverse steps, jitted once per
 (problem, method, batch size) and cached. Each step: draw samples (method
 hook), evaluate them in one batch (problem/backend), treat NaN rows as dead,
 update the method state (hook), record the history, and remember the best
-feasible sample seen in the last ``fallback_window`` of the steps.
+feasible sample seen in the last ``fallback_window`` of the steps. A last pass
+through the loop evaluates the final iterate and that sample in the sample batch,
+so the compiled solve holds the problem's evaluation once (:func:`step_fn`).
 
 Output rule (a documented deviation from the paper, which returns the
 weighted-mean iterate unconditionally): return the final iterate if it is
@@ -101,29 +103,36 @@ def output_rule(
 
 
 def step_fn(problem, method: Method, window_start: int, diagnostics: bool = False):
-    """One reverse step as a ``jax.lax.scan`` body.
+    """One iteration of the solver's ``jax.lax.scan``: a reverse step, or the final pass.
 
-    The carry is ``(state, key, best_cost, best_x)``: the method's state, the
-    random key, and the lowest cost and decision of the feasible samples seen
-    from step ``window_start`` on. The body draws samples, evaluates them, marks
-    NaN rows dead, updates the method state and returns one history record.
+    Iterations k = 0..S-1 are the reverse steps, k = S (S = ``method.num_steps``) is the
+    final pass. The carry is ``(state, key, best_cost, best_x)``: the method's state, the
+    random key, and the lowest cost and decision of the feasible samples seen from step
+    ``window_start`` on. A reverse step draws samples, evaluates them, marks NaN rows dead,
+    updates the method state and returns one history record. The final pass puts the final
+    iterate and ``best_x`` in rows 0 and 1 of the sample batch (the other rows copy row 0),
+    evaluates the batch and leaves the carry as it was; its history record is zeros, which
+    :func:`run` drops. Every record also holds ``final_pair``, the cost (2,), constraints
+    (2, K) and NaN flags (2,) of the batch's first two rows, which :func:`run` reads from
+    the final pass. So the compiled solve holds the problem's evaluation at one call site,
+    and XLA compiles it once, not once per call. With fewer than 2 samples a step there is
+    no final pass (no ``final_pair``).
 
     Where the problem has ``evaluate_live(decisions, dead_below)`` and the method a
-    ``dead_threshold`` for the step, the samples are evaluated with it: the problem may stop
-    simulating a sample once it is dead for good (weight exactly 0, nothing reads it), so
-    the step's result is the same as with ``evaluate`` (to the float rounding of a differently
-    compiled evaluation). Such a sample's cost is not that of its full trajectory, and a NaN
-    after its death is not seen (``nan_fraction``).
+    ``dead_threshold`` for the step, the samples are evaluated with it, ``dead_below`` one
+    level per row: the problem may stop simulating a sample once it is dead for good (weight
+    exactly 0, nothing reads it), so the step's result is the same as with ``evaluate`` (to
+    the float rounding of a differently compiled evaluation). Such a sample's cost is not that
+    of its full trajectory, and a NaN after its death is not seen (``nan_fraction``). In the
+    final pass rows 0 and 1 get ``-inf`` (evaluated in full) and the copies ``+inf`` (never
+    read: the problem need not simulate them at all).
     """
     shape = tuple(problem.decision_shape)
+    num_steps = method.num_steps
     live = getattr(problem, "evaluate_live", None)
 
-    def body(carry, k):
+    def reverse_step(carry, k, samples, ev, nan):
         state, key, best_cost, best_x = carry
-        key, sample_key = jax.random.split(key)
-        samples = method.sample(state, k, sample_key, shape)
-        dead_below = method.dead_threshold(state, k) if live is not None else None
-        ev, nan = sanitize(problem.evaluate(samples) if dead_below is None else live(samples, dead_below))
         offset, hardness = method.relaxation(state, k)
         feasible = feasible_mask(ev)
 
@@ -153,11 +162,59 @@ def step_fn(problem, method: Method, window_start: int, diagnostics: bool = Fals
             rec["iterates"] = x
         return (state, key, best_cost, best_x), rec
 
+    def evaluate(state, k, samples, final_pass):
+        threshold = method.dead_threshold(state, k) if live is not None else None
+        if threshold is None:
+            return sanitize(problem.evaluate(samples))
+        level = jnp.broadcast_to(jnp.asarray(threshold), samples.shape[:1])
+        if final_pass is not None:
+            copies = jnp.arange(samples.shape[0]) >= 2
+            level = jnp.where(final_pass, jnp.where(copies, jnp.inf, -jnp.inf).astype(level.dtype), level)
+        return sanitize(live(samples, level))
+
+    def body(carry, k):
+        state, key, best_cost, best_x = carry
+        key, sample_key = jax.random.split(key)
+        carry = (state, key, best_cost, best_x)
+
+        def draw():
+            return method.sample(state, k, sample_key, shape)
+
+        struct = jax.eval_shape(draw)
+        if struct.shape[0] < 2:  # no room for the final pair: ``run`` evaluates it after the loop
+            samples = draw()
+            ev, nan = evaluate(state, k, samples, None)
+            return reverse_step(carry, k, samples, ev, nan)
+        last = k == num_steps
+
+        def pack():
+            rows = jnp.broadcast_to(method.iterate(state).astype(struct.dtype), struct.shape)
+            return rows.at[1].set(best_x.astype(struct.dtype))
+
+        samples = jax.lax.cond(last, pack, draw)
+        ev, nan = evaluate(state, k, samples, last)
+
+        def step(carry):
+            return reverse_step(carry, k, samples, ev, nan)
+
+        def finish(carry):
+            return carry, jax.tree.map(jnp.zeros_like, jax.eval_shape(lambda c: step(c)[1], carry))
+
+        carry, rec = jax.lax.cond(last, finish, step, carry)
+        rec["final_pair"] = (ev.cost[:2], ev.constraints[:2], nan[:2])
+        return carry, rec
+
     return body
 
 
 def run(problem, method: Method, key, diagnostics: bool = False):
-    """The reverse process for one seed; pure and traceable. Returns a dict of arrays."""
+    """The reverse process for one seed; pure and traceable. Returns a dict of arrays.
+
+    One ``jax.lax.scan`` of S + 1 iterations (:func:`step_fn`): the S reverse steps and the
+    final pass, which evaluates the final iterate and the best late sample at the loop's own
+    call site of the evaluation. With fewer than 2 samples a step the scan has the S steps
+    and the final pair is evaluated after it.
+    """
     shape = tuple(problem.decision_shape)
     num_steps = method.num_steps
     window_start = num_steps - max(1, math.ceil(method.fallback_window * num_steps))
@@ -167,22 +224,29 @@ def run(problem, method: Method, key, diagnostics: bool = False):
 
     body = step_fn(problem, method, window_start, diagnostics)
     init = (state, key, jnp.asarray(jnp.inf, dtype), jnp.zeros(shape, dtype))
-    (state, _, best_cost, best_x), hist = jax.lax.scan(body, init, jnp.arange(num_steps))
+    rows = jax.eval_shape(lambda: method.sample(state, jnp.asarray(0), key, shape)).shape[0]
+    final_pass = rows >= 2
+    (state, _, best_cost, best_x), hist = jax.lax.scan(body, init, jnp.arange(num_steps + final_pass))
 
     final = method.iterate(state)
-    ev, final_nan = sanitize(problem.evaluate(jnp.stack([final, best_x])))
-    margins = aggregate_margin(ev.constraints)
+    if final_pass:
+        cost, constraints, final_nan = (a[-1] for a in hist.pop("final_pair"))
+        hist = jax.tree.map(lambda a: a[:num_steps], hist)
+    else:
+        ev, final_nan = sanitize(problem.evaluate(jnp.stack([final, best_x])))
+        cost, constraints = ev
+    margins = aggregate_margin(constraints)
     use_best, feasible, status = output_rule(
-        ev.cost[0], margins[0], ev.cost[1], margins[1], jnp.isfinite(best_cost), method.output_rule
+        cost[0], margins[0], cost[1], margins[1], jnp.isfinite(best_cost), method.output_rule
     )
     pick = jnp.where(use_best, 1, 0)
     decision = jnp.where(use_best, best_x, final)
     out = {
         "decision": decision,
-        "cost": ev.cost[pick],
+        "cost": cost[pick],
         "margin": margins[pick],
         "feasible": feasible,
-        "iterate_feasible": (margins[0] >= 0) & jnp.isfinite(ev.cost[0]),
+        "iterate_feasible": (margins[0] >= 0) & jnp.isfinite(cost[0]),
         "status": status,
         "nan_count": jnp.sum(hist.pop("nan_count")),
         "dead_steps": jnp.sum(hist["alive_fraction"] == 0),
