@@ -197,13 +197,15 @@ class UVMSProblem:
 
         The rollout runs in ``segments`` pieces of L = ⌈(H+1)/segments⌉ steps (the last one
         shorter: only the H+1 steps are simulated), each continued from the last one's full
-        physics state. A row whose clearance is <= ``dead_below``
-        (the solver passes -c_s, where the barrier gives the sample weight exactly 0) at any
-        state of a segment is not simulated after that segment: its later states repeat the
-        last one simulated. Its constraint entries are still <= ``dead_below``; its cost is
-        that of the shortened rollout, which the solver never reads for a dead sample. Rows
-        that stay alive get the same J and g as :meth:`evaluate`: the same rollouts bit for
-        bit, and g to float32 rounding (XLA compiles the clearance for segment-shaped arrays).
+        physics state. Each piece's clearance and stage costs are computed as it comes back,
+        so only those, not the sensor readings, are kept across pieces. A row whose clearance
+        is <= ``dead_below`` (the solver passes -c_s, where the barrier gives the sample weight
+        exactly 0) at any state of a piece is not simulated after that piece. Its constraint
+        entries are the minima over the states simulated, so still <= ``dead_below``; its cost
+        is that of the states simulated (a lower bound), which the solver never reads for a
+        dead sample. Rows that stay alive get the same J and g as :meth:`evaluate`: the same
+        rollouts bit for bit, and J and g to float32 rounding (XLA compiles the clearance and
+        the cost for piece-shaped arrays).
         """
         segment = getattr(self.backend, "segment", None)
         if segment is None or not self.skip_dead:  # off, or MJX: one batched rollout
@@ -211,31 +213,32 @@ class UVMSProblem:
         u = self.actions(decisions)
         lead, h = u.shape[:-2], u.shape[-2]
         length = -(-(h + 1) // self.segments)
-        steps = length * self.segments
+        pieces = -(-(h + 1) // length)  # <= segments: no piece is empty
+        steps = length * pieces
         ctrl = jnp.concatenate([u, jnp.zeros((*lead, steps - h, u.shape[-1]), u.dtype)], axis=-2)
-        ctrl = jnp.moveaxis(ctrl.reshape(*lead, self.segments, length, u.shape[-1]), -3, 0)
+        ctrl = jnp.moveaxis(ctrl.reshape(*lead, pieces, length, u.shape[-1]), -3, 0)
         x0 = jnp.asarray(self.backend.initial_state_bits)
         bits = jnp.broadcast_to(x0, (*lead, x0.shape[0]))
-        ns = self.backend.model.nsensordata
         threshold = jnp.asarray(dead_below, u.dtype)
+        t = jnp.arange(length)
 
         def piece(carry, c_and_steps):
-            bits, last, alive = carry
+            bits, alive = carry
             c, n = c_and_steps
-            sens, new_bits = segment(c, bits, alive, n)
-            sens = jnp.where(alive[..., None, None], sens, last[..., None, :])
-            g = task.clearance(sens, self.geometry)  # (..., L, 4)
-            alive = alive & jnp.all(jnp.min(g, axis=-1) > threshold, axis=-1)
+            sens, new_bits = segment(c, bits, alive, n)  # rows not alive: zeros
+            simulated = alive[..., None] & (t < n)  # (..., L)
+            g = jnp.where(simulated[..., None], task.clearance(sens, self.geometry), jnp.inf)
+            g = jnp.min(g, axis=-2)  # (..., 4)
+            terms = jnp.where(simulated, task.stage_terms(sens, self.geometry), 0.0)
+            alive = alive & jnp.all(g > threshold, axis=-1)
             bits = jnp.where(alive[..., None], new_bits, bits)
-            return (bits, sens[..., -1, :], alive), (sens, g)
+            return (bits, alive), (g, terms)
 
-        init = (bits, jnp.zeros((*lead, ns), u.dtype), jnp.ones(lead, bool))
-        valid = jnp.asarray([min(length, h + 1 - i * length) for i in range(self.segments)], jnp.int32)
-        _, (sens, g) = jax.lax.scan(piece, init, (ctrl, valid))
-        sens = jnp.moveaxis(sens, 0, -3).reshape(*lead, steps, ns)[..., : h + 1, :]
-        g = jnp.moveaxis(g, 0, -3).reshape(*lead, steps, g.shape[-1])[..., : h + 1, :]
-        cost = task.trajectory_cost(sens, u, self.geometry, self.control_weights)
-        return Evaluation(cost, jnp.min(g, axis=-2))
+        valid = jnp.asarray([min(length, h + 1 - i * length) for i in range(pieces)], jnp.int32)
+        _, (g, terms) = jax.lax.scan(piece, (bits, jnp.ones(lead, bool)), (ctrl, valid))
+        terms = jnp.moveaxis(terms, 0, -2).reshape(*lead, steps)[..., : h + 1]
+        cost = task.cost_from_terms(terms, u, self.control_weights)
+        return Evaluation(cost, jnp.min(g, axis=0))
 
     def outputs(self, decision: jnp.ndarray) -> dict[str, jnp.ndarray]:
         """``actions`` (H, 11), ``states`` qpos (H+1, 10), ``wrist`` (H+1, 3), ``clearance`` (H+1,),

@@ -165,7 +165,11 @@ def trajectory_cost(sens: jnp.ndarray, controls: jnp.ndarray, geo: TaskGeometry,
     Returns:
         (...,) J.
     """
-    terms = stage_terms(sens, geo)
+    return cost_from_terms(stage_terms(sens, geo), controls, weights)
+
+
+def cost_from_terms(terms: jnp.ndarray, controls: jnp.ndarray, weights) -> jnp.ndarray:
+    """J from the :func:`stage_terms` of x_0..x_H, (..., H+1), and the controls (..., H, 11)."""
     effort = _norm(controls * jnp.asarray(weights, controls.dtype))
     return jnp.sum(terms[..., :-1] + effort, axis=-1) + 100.0 * terms[..., -1]
 
