@@ -4,10 +4,12 @@ Prints, for the native backend:
 * raw ``mujoco.rollout`` steps/s (bare calls on the backend's persistent thread pool,
   ``num_samples`` rollouts of ``horizon + 1`` steps, sensors only, repeated ``num_steps`` times);
 * the solver's steps/s for one EB-MBD solve at the same budget (same number of
-  simulated steps: ``num_samples x num_steps x (horizon + 1)``), and the same solve with
-  the dead skipped (``UVMSProblem(skip_dead=True)``, rollouts in segments);
-* their ratio, solver time / raw rollout time (1.0 means no overhead), each the best of
-  ``--repeats`` alternating runs (solves with seeds 1, 2, ...);
+  simulated steps: ``num_samples x num_steps x (horizon + 1)``) with the dead skipped
+  (``UVMSProblem(skip_dead=True)``, the default: rollouts in ``--segments`` pieces, a sample
+  no longer simulated after the piece in which it died), and the same solve without skipping;
+* their ratios, solver time / raw rollout time (1.0: the solve costs what simulating every
+  sample to the horizon costs), each time the best of ``--repeats`` alternating runs (solves
+  with seeds 1, 2, ...), and the share of the steps the skipping solve simulated;
 * one batch evaluation split into raw rollout, the rollout through
   ``jax.pure_callback``, the clearance g, and the whole ``evaluate``, and one
   step's noise draw with each generator of ``ebmbd.noise``;
@@ -16,7 +18,9 @@ and, with ``--mjx``, MJX steps/s on this machine at a small batch.
 Usage::
 
     python benchmarks/uvms_rollout.py                  # Table II budget of ebmbd.envs.uvms.methods()
-    python benchmarks/uvms_rollout.py --samples 700 --steps 120 --repeats 1   # the paper's budget
+    python benchmarks/uvms_rollout.py --samples 700 --steps 120 --repeats 2   # the paper's budget
+
+The last line printed is the ratio the speed target reads: ``ratio solve / raw``.
 """
 
 from __future__ import annotations
@@ -121,50 +125,55 @@ def main() -> None:
     p.add_argument("--horizon", type=int, default=100)
     p.add_argument("--nthread", type=int, default=os.cpu_count())
     p.add_argument("--repeats", type=int, default=3, help="raw/solve pairs; the best of each is kept")
+    p.add_argument("--segments", type=int, default=None, help="rollout pieces (default: the problem's)")
     p.add_argument("--mjx", action="store_true", help="also time MJX at 8 samples x horizon 20")
     a = p.parse_args()
 
     problem = uvms.problem(horizon=a.horizon, nthread=a.nthread)
+    if a.segments is not None:
+        problem = dataclasses.replace(problem, segments=a.segments)
+    live = dataclasses.replace(problem, skip_dead=True)  # stops simulating the dead
+    full = dataclasses.replace(problem, skip_dead=False)  # every sample to the horizon
     method = dataclasses.replace(default, num_samples=a.samples, num_steps=a.steps)
     steps = a.samples * a.steps * (a.horizon + 1)
     print(f"machine: {os.cpu_count()} cores, jax {jax.__version__}, nthread {a.nthread}")
     print(
         f"budget: {a.samples} samples x {a.steps} diffusion steps x horizon {a.horizon}"
-        f" = {steps / 1e6:.2f} M steps"
+        f" = {steps / 1e6:.2f} M steps; skip_dead pieces: {live.segments}"
     )
 
     # Raw rollouts and solves alternate, and each figure is the best of --repeats runs, so a
     # busy moment of the machine inflates neither side of the ratio alone.
-    first = ebmbd.solve(problem, method, seed=0)  # compiles once, then runs
-    live = dataclasses.replace(problem, skip_dead=True)  # stops simulating the dead
-    ebmbd.solve(live, method, seed=0)
-    raw_runs, solve_runs, live_runs, success = [], [], [], []
+    first = ebmbd.solve(live, method, seed=0)  # compiles once, then runs
+    ebmbd.solve(full, method, seed=0)
+    raw_runs, live_runs, full_runs, success = [], [], [], []
     simulated = count_simulated_steps(live)
     for r in range(a.repeats):
         raw_runs.append(raw_rollouts(problem, a.samples, a.steps))
-        solve_runs.append(float(ebmbd.solve(problem, method, seed=1 + r).runtime_s))
         res = ebmbd.solve(live, method, seed=1 + r)
         live_runs.append(float(res.runtime_s))
         success.append(bool(res.success))
-    raw_s, solve_s, live_s = min(raw_runs), min(solve_runs), min(live_runs)
+        same = ebmbd.solve(full, method, seed=1 + r)
+        full_runs.append(float(same.runtime_s))
+        success[-1] = (success[-1], bool(same.success))
+    raw_s, live_s, full_s = min(raw_runs), min(live_runs), min(full_runs)
     samples = a.samples * a.steps  # rollouts of horizon + 1 steps
     print(
         f"raw mujoco.rollout : {raw_s:7.2f} s  {steps / raw_s / 1e6:.3f} M steps/s, "
         f"{samples / raw_s:.0f} samples/s  (best of {a.repeats})"
     )
     print(
-        f"EB-MBD solve       : {solve_s:7.2f} s  {steps / solve_s / 1e6:.3f} M steps/s, "
-        f"{samples / solve_s:.0f} samples/s"
+        f"EB-MBD solve       : {live_s:7.2f} s  {steps / live_s / 1e6:.3f} M steps/s, "
+        f"{samples / live_s:.0f} samples/s, skip_dead=True"
         f" (best of {a.repeats}; compile {first.compile_s:.1f} s, once)"
     )
-    print(f"solve, skip_dead   : {live_s:7.2f} s  (the dead not simulated, best of {a.repeats})")
-    print(f"ratio solve / raw  : {solve_s / raw_s:.2f}   (skip_dead: {live_s / raw_s:.2f})")
+    print(f"solve, no skipping : {full_s:7.2f} s  (skip_dead=False, best of {a.repeats})")
     share = sum(simulated) / (a.repeats * steps)
     print(
         f"skip_dead simulated {100 * share:.1f} % of every sample's full rollout; "
-        f"successes of its timed solves: {sum(success)} of {len(success)}"
+        f"successes (skip_dead=True, False) of the timed solves: {success}"
     )
-    breakdown(problem, a.samples)
+    breakdown(full, a.samples)
 
     if a.mjx:
         small = uvms.problem(backend="mjx", horizon=20)
@@ -183,6 +192,9 @@ def main() -> None:
             f"MJX (CPU, 8 x 21)  : {n / mjx_s / 1e6:.4f} M steps/s;"
             f" native, same batch: {n / nat_s / 1e6:.4f} M steps/s"
         )
+    print(
+        f"ratio solve / raw  : {live_s / raw_s:.3f}   (skip_dead=True; skip_dead=False: {full_s / raw_s:.3f})"
+    )
 
 
 if __name__ == "__main__":

@@ -252,6 +252,31 @@ def test_live_evaluation_of_alive_samples_equals_the_full_one(native):
     assert np.all(np.min(np.asarray(live.constraints)[~alive], -1) <= -0.02)
 
 
+@pytest.mark.parametrize("segments", [4, 35])  # pieces of 9 steps (the last 8), and of one step
+def test_live_evaluation_stops_each_row_after_the_piece_it_died_in(native, segments):
+    import dataclasses
+
+    y = _decisions(48, STEPS_1S, seed=7) * 1.5
+    level = -0.02
+    skipping = dataclasses.replace(native, skip_dead=True, segments=segments)
+    live = jax.jit(lambda v: skipping.evaluate_live(v, jnp.asarray(level)))(y)
+    u = native.actions(y)
+    sens = native.backend.sensordata(u)
+    g = np.asarray(task.clearance(sens, native.geometry))  # (N, H+1, 4) of the full rollouts
+    length = -(-(STEPS_1S + 1) // segments)
+    dead_at = np.min(g, -1) <= level
+    died = dead_at.any(-1)
+    assert 0 < died.sum() < len(y)
+    # A row is simulated to the end of the piece holding its first state at or below the level;
+    # its constraints are the minima over exactly those states (the other rows: over all).
+    end = np.where(died, (np.argmax(dead_at, -1) // length + 1) * length, STEPS_1S + 1)
+    for i in range(len(y)):
+        np.testing.assert_allclose(np.asarray(live.constraints)[i], g[i, : end[i]].min(0), atol=1e-6)
+    full = native.evaluate(y)
+    np.testing.assert_allclose(np.asarray(live.cost)[~died], np.asarray(full.cost)[~died], rtol=1e-6)
+    assert np.all(np.asarray(live.cost)[died] <= np.asarray(full.cost)[died] * (1 + 1e-6))
+
+
 def test_only_schedules_that_do_not_read_the_samples_skip_the_dead():
     import jax.numpy as jnp
 
