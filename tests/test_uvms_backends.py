@@ -204,7 +204,7 @@ def test_segments_continue_one_rollout_bit_for_bit(native):
 def test_skipping_the_dead_changes_no_result_and_simulates_less():
     import dataclasses
 
-    problem = dataclasses.replace(uvms.problem(horizon=40), skip_dead=True)
+    problem = uvms.problem(horizon=40)  # skip_dead=True: the default
     method = dataclasses.replace(uvms.methods()["eb-mbd"], num_samples=32, num_steps=10)
     simulated = []
     segment = problem.backend.segment_numpy
@@ -238,9 +238,10 @@ def test_live_evaluation_of_alive_samples_equals_the_full_one(native):
 
     y = _decisions(64, STEPS_1S, seed=5) * 1.5
     full = jax.jit(native.evaluate)(y)
-    skipping = dataclasses.replace(native, skip_dead=True)
-    live = jax.jit(lambda v: skipping.evaluate_live(v, jnp.asarray(-0.02)))(y)
-    off = jax.jit(lambda v: native.evaluate_live(v, jnp.asarray(-0.02)))(y)  # skip_dead=False: evaluate
+    assert native.skip_dead  # the default
+    live = jax.jit(lambda v: native.evaluate_live(v, jnp.asarray(-0.02)))(y)
+    no_skipping = dataclasses.replace(native, skip_dead=False)
+    off = jax.jit(lambda v: no_skipping.evaluate_live(v, jnp.asarray(-0.02)))(y)  # evaluate
     np.testing.assert_array_equal(np.asarray(off.cost), np.asarray(full.cost))
     alive = np.asarray(jnp.min(full.constraints, -1) > -0.02)
     assert 0 < alive.sum() < 64
@@ -275,6 +276,14 @@ def test_live_evaluation_stops_each_row_after_the_piece_it_died_in(native, segme
     full = native.evaluate(y)
     np.testing.assert_allclose(np.asarray(live.cost)[~died], np.asarray(full.cost)[~died], rtol=1e-6)
     assert np.all(np.asarray(live.cost)[died] <= np.asarray(full.cost)[died] * (1 + 1e-6))
+
+
+def test_bad_segment_count_is_a_value_error(native):
+    import dataclasses
+
+    for bad in (0, 2.5, True):
+        with pytest.raises(ValueError, match="segments must be a positive integer"):
+            dataclasses.replace(native, segments=bad)
 
 
 def test_only_schedules_that_do_not_read_the_samples_skip_the_dead():

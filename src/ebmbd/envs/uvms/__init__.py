@@ -153,9 +153,11 @@ class UVMSProblem:
     Implements the solver's problem protocol: ``decision_shape`` (H, 11),
     ``evaluate(decisions (N, H, 11)) -> Evaluation(cost (N,), constraints (N, 4))``
     and ``outputs(decision (H, 11))``, and ``evaluate_live``, which with ``skip_dead=True``
-    stops simulating samples that are dead for good (``segments``: the rollout's pieces).
-    Off by default: on this task samples die late in their rollouts, and the segments cost
-    more than the steps they save (``benchmarks/uvms_rollout.py``, ``docs/speed.md``).
+    (the default) stops simulating samples that are dead for good on the native backend
+    (``segments``: the rollout's pieces). The solver uses it only where the method names a
+    level at which a sample's weight is exactly 0 (``Method.dead_threshold``); the answer is
+    that of full rollouts to float32 rounding. ``skip_dead=False``: every sample is simulated
+    to the horizon (``benchmarks/uvms_rollout.py`` times both; ``docs/speed.md``).
     """
 
     backend: object
@@ -168,7 +170,13 @@ class UVMSProblem:
     name: str = "uvms"
     info: dict = field(default_factory=dict)
     segments: int = 10
-    skip_dead: bool = False
+    skip_dead: bool = True
+
+    def __post_init__(self):
+        if isinstance(self.segments, bool) or not isinstance(self.segments, int | np.integer):
+            raise ValueError(f"segments must be a positive integer, got {self.segments!r}")
+        if self.segments < 1:
+            raise ValueError(f"segments must be a positive integer, got {self.segments!r}")
 
     @property
     def decision_shape(self) -> tuple[int, int]:
