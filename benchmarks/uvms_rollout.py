@@ -169,10 +169,13 @@ def main() -> None:
     )
     print(f"solve, no skipping : {full_s:7.2f} s  (skip_dead=False, best of {a.repeats})")
     share = sum(simulated) / (a.repeats * steps)
-    print(
-        f"skip_dead simulated {100 * share:.1f} % of every sample's full rollout; "
-        f"successes (skip_dead=True, False) of the timed solves: {success}"
+    pieces = (
+        f"skip_dead simulated {100 * share:.1f} % of every sample's full rollout"
+        if simulated
+        else f"skip_dead: no pieces ({a.samples} x {a.horizon + 1} steps < 2 x min_piece_steps"
+        f" = {2 * live.min_piece_steps}): every sample to the horizon"
     )
+    print(f"{pieces}; successes (skip_dead=True, False) of the timed solves: {success}")
     breakdown(full, a.samples)
 
     if a.mjx:

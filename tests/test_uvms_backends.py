@@ -204,7 +204,8 @@ def test_segments_continue_one_rollout_bit_for_bit(native):
 def test_skipping_the_dead_changes_no_result_and_simulates_less():
     import dataclasses
 
-    problem = uvms.problem(horizon=40)  # skip_dead=True: the default
+    # skip_dead=True is the default; min_piece_steps=0: pieces however small the batch
+    problem = dataclasses.replace(uvms.problem(horizon=40), min_piece_steps=0)
     method = dataclasses.replace(uvms.methods()["eb-mbd"], num_samples=32, num_steps=10)
     simulated = []
     segment = problem.backend.segment_numpy
@@ -239,7 +240,8 @@ def test_live_evaluation_of_alive_samples_equals_the_full_one(native):
     y = _decisions(64, STEPS_1S, seed=5) * 1.5
     full = jax.jit(native.evaluate)(y)
     assert native.skip_dead  # the default
-    live = jax.jit(lambda v: native.evaluate_live(v, jnp.asarray(-0.02)))(y)
+    skipping = dataclasses.replace(native, min_piece_steps=0)  # pieces however small the batch
+    live = jax.jit(lambda v: skipping.evaluate_live(v, jnp.asarray(-0.02)))(y)
     no_skipping = dataclasses.replace(native, skip_dead=False)
     off = jax.jit(lambda v: no_skipping.evaluate_live(v, jnp.asarray(-0.02)))(y)  # evaluate
     np.testing.assert_array_equal(np.asarray(off.cost), np.asarray(full.cost))
@@ -259,7 +261,7 @@ def test_live_evaluation_stops_each_row_after_the_piece_it_died_in(native, segme
 
     y = _decisions(48, STEPS_1S, seed=7) * 1.5
     level = -0.02
-    skipping = dataclasses.replace(native, skip_dead=True, segments=segments)
+    skipping = dataclasses.replace(native, segments=segments, min_piece_steps=0)
     live = jax.jit(lambda v: skipping.evaluate_live(v, jnp.asarray(level)))(y)
     u = native.actions(y)
     sens = native.backend.sensordata(u)
@@ -284,6 +286,18 @@ def test_bad_segment_count_is_a_value_error(native):
     for bad in (0, 2.5, True):
         with pytest.raises(ValueError, match="segments must be a positive integer"):
             dataclasses.replace(native, segments=bad)
+    with pytest.raises(ValueError, match="min_piece_steps must be a non-negative integer"):
+        dataclasses.replace(native, min_piece_steps=-1)
+
+
+def test_small_batches_are_evaluated_in_one_rollout(native):
+    # 8 samples x 35 states: fewer than two pieces of min_piece_steps, so no pieces at all
+    y = _decisions(8, STEPS_1S, seed=2) * 1.5
+    assert 2 * native.min_piece_steps > 8 * (STEPS_1S + 1)
+    live = jax.jit(lambda v: native.evaluate_live(v, jnp.asarray(-0.02)))(y)
+    full = jax.jit(native.evaluate)(y)
+    np.testing.assert_array_equal(np.asarray(live.cost), np.asarray(full.cost))
+    np.testing.assert_array_equal(np.asarray(live.constraints), np.asarray(full.constraints))
 
 
 def test_only_schedules_that_do_not_read_the_samples_skip_the_dead():

@@ -153,11 +153,12 @@ class UVMSProblem:
     Implements the solver's problem protocol: ``decision_shape`` (H, 11),
     ``evaluate(decisions (N, H, 11)) -> Evaluation(cost (N,), constraints (N, 4))``
     and ``outputs(decision (H, 11))``, and ``evaluate_live``, which with ``skip_dead=True``
-    (the default) stops simulating samples that are dead for good on the native backend
-    (``segments``: the rollout's pieces). The solver uses it only where the method names a
-    level at which a sample's weight is exactly 0 (``Method.dead_threshold``); the answer is
-    that of full rollouts to float32 rounding. ``skip_dead=False``: every sample is simulated
-    to the horizon (``benchmarks/uvms_rollout.py`` times both; ``docs/speed.md``).
+    (the default) stops simulating samples that are dead for good on the native backend, in
+    ``segments`` pieces of at least ``min_piece_steps`` rollout steps. The solver uses it
+    only where the method names a level at which a sample's weight is exactly 0
+    (``Method.dead_threshold``); the answer is that of full rollouts to float32 rounding.
+    ``skip_dead=False``: every sample is simulated to the horizon
+    (``benchmarks/uvms_rollout.py`` times both; ``docs/speed.md``).
     """
 
     backend: object
@@ -171,12 +172,16 @@ class UVMSProblem:
     info: dict = field(default_factory=dict)
     segments: int = 10
     skip_dead: bool = True
+    min_piece_steps: int = 7000
 
     def __post_init__(self):
         if isinstance(self.segments, bool) or not isinstance(self.segments, int | np.integer):
             raise ValueError(f"segments must be a positive integer, got {self.segments!r}")
         if self.segments < 1:
             raise ValueError(f"segments must be a positive integer, got {self.segments!r}")
+        m = self.min_piece_steps
+        if isinstance(m, bool) or not isinstance(m, int | np.integer) or m < 0:
+            raise ValueError(f"min_piece_steps must be a non-negative integer, got {m!r}")
 
     @property
     def decision_shape(self) -> tuple[int, int]:
@@ -203,24 +208,32 @@ class UVMSProblem:
     def evaluate_live(self, decisions: jnp.ndarray, dead_below: jnp.ndarray) -> Evaluation:
         """:meth:`evaluate`, but rows dead for good are no longer simulated (native backend).
 
-        The rollout runs in ``segments`` pieces of L = ⌈(H+1)/segments⌉ steps (the last one
-        shorter: only the H+1 steps are simulated), each continued from the last one's full
-        physics state. Each piece's clearance and stage costs are computed as it comes back,
-        so only those, not the sensor readings, are kept across pieces. A row whose clearance
-        is <= ``dead_below`` (the solver passes -c_s, where the barrier gives the sample weight
-        exactly 0) at any state of a piece is not simulated after that piece. Its constraint
-        entries are the minima over the states simulated, so still <= ``dead_below``; its cost
-        is that of the states simulated (a lower bound), which the solver never reads for a
-        dead sample. Rows that stay alive get the same J and g as :meth:`evaluate`: the same
-        rollouts bit for bit, and J and g to float32 rounding (XLA compiles the clearance and
-        the cost for piece-shaped arrays).
+        The rollout runs in K pieces of L = ⌈(H+1)/K⌉ steps (the last one shorter: only the
+        H+1 steps are simulated), each continued from the last one's full physics state. K is
+        ``segments``, or fewer where a piece would hold fewer than ``min_piece_steps`` rollout
+        steps (rows x L, rows: the samples of one solve): each piece has a fixed cost (a host
+        call, a wake-up of the thread pool, a pass of the clearance) of about a millisecond,
+        which small batches do not earn back; with K = 1 this is :meth:`evaluate`. Each
+        piece's clearance and stage costs are computed as it comes back, and only those, not
+        its sensor readings, are kept. A row whose clearance is <= ``dead_below`` (the solver
+        passes -c_s, where the barrier gives the sample weight exactly 0) at any state of a
+        piece is not simulated after that piece. Its constraint entries are the minima over
+        the states simulated, so still <= ``dead_below``; its cost is that of the states
+        simulated (a lower bound), which the solver never reads for a dead sample. Rows that
+        stay alive get the same J and g as :meth:`evaluate`: the same rollouts bit for bit,
+        and J and g to float32 rounding (XLA compiles the clearance and the cost for
+        piece-shaped arrays).
         """
         segment = getattr(self.backend, "segment", None)
         if segment is None or not self.skip_dead:  # off, or MJX: one batched rollout
             return self.evaluate(decisions)
+        lead, h = decisions.shape[:-2], decisions.shape[-2]
+        rows = int(np.prod(lead))
+        segments = min(self.segments, rows * (h + 1) // max(1, self.min_piece_steps))
+        if segments <= 1:
+            return self.evaluate(decisions)
         u = self.actions(decisions)
-        lead, h = u.shape[:-2], u.shape[-2]
-        length = -(-(h + 1) // self.segments)
+        length = -(-(h + 1) // segments)
         pieces = -(-(h + 1) // length)  # <= segments: no piece is empty
         steps = length * pieces
         ctrl = jnp.concatenate([u, jnp.zeros((*lead, steps - h, u.shape[-1]), u.dtype)], axis=-2)
