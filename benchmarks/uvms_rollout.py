@@ -126,12 +126,15 @@ def main() -> None:
     p.add_argument("--nthread", type=int, default=os.cpu_count())
     p.add_argument("--repeats", type=int, default=3, help="raw/solve pairs; the best of each is kept")
     p.add_argument("--segments", type=int, default=None, help="rollout pieces (default: the problem's)")
+    p.add_argument("--min-piece-steps", type=int, default=None, help="least rollout steps a piece holds")
     p.add_argument("--mjx", action="store_true", help="also time MJX at 8 samples x horizon 20")
     a = p.parse_args()
 
     problem = uvms.problem(horizon=a.horizon, nthread=a.nthread)
     if a.segments is not None:
         problem = dataclasses.replace(problem, segments=a.segments)
+    if a.min_piece_steps is not None:
+        problem = dataclasses.replace(problem, min_piece_steps=a.min_piece_steps)
     live = dataclasses.replace(problem, skip_dead=True)  # stops simulating the dead
     full = dataclasses.replace(problem, skip_dead=False)  # every sample to the horizon
     method = dataclasses.replace(default, num_samples=a.samples, num_steps=a.steps)
