@@ -153,9 +153,12 @@ class UVMSProblem:
     Implements the solver's problem protocol: ``decision_shape`` (H, 11),
     ``evaluate(decisions (N, H, 11)) -> Evaluation(cost (N,), constraints (N, 4))``
     and ``outputs(decision (H, 11))``, and ``evaluate_live``, which with ``skip_dead=True``
-    stops simulating samples that are dead for good (``segments``: the rollout's pieces).
-    Off by default: on this task samples die late in their rollouts, and the segments cost
-    more than the steps they save (``benchmarks/uvms_rollout.py``, ``docs/speed.md``).
+    (the default) stops simulating samples that are dead for good on the native backend, in
+    ``segments`` pieces of at least ``min_piece_steps`` rollout steps. The solver uses it
+    only where the method names a level at which a sample's weight is exactly 0
+    (``Method.dead_threshold``); the answer is that of full rollouts to float32 rounding.
+    ``skip_dead=False``: every sample is simulated to the horizon
+    (``benchmarks/uvms_rollout.py`` times both; ``docs/speed.md``).
     """
 
     backend: object
@@ -168,7 +171,17 @@ class UVMSProblem:
     name: str = "uvms"
     info: dict = field(default_factory=dict)
     segments: int = 10
-    skip_dead: bool = False
+    skip_dead: bool = True
+    min_piece_steps: int = 7000
+
+    def __post_init__(self):
+        if isinstance(self.segments, bool) or not isinstance(self.segments, int | np.integer):
+            raise ValueError(f"segments must be a positive integer, got {self.segments!r}")
+        if self.segments < 1:
+            raise ValueError(f"segments must be a positive integer, got {self.segments!r}")
+        m = self.min_piece_steps
+        if isinstance(m, bool) or not isinstance(m, int | np.integer) or m < 0:
+            raise ValueError(f"min_piece_steps must be a non-negative integer, got {m!r}")
 
     @property
     def decision_shape(self) -> tuple[int, int]:
@@ -201,17 +214,23 @@ class UVMSProblem:
         dead from the start and is not simulated at all (its J and g are not those of its
         trajectory; the solver reads neither); the solver uses this for the rows of its last
         evaluation that it does not read. The other rows get the J and g of :meth:`evaluate`,
-        bit for bit, unless ``skip_dead`` is on:
+        bit for bit, unless ``skip_dead`` is on and the batch is large enough to cut:
 
-        The rollout then runs in ``segments`` pieces of L = ⌈(H+1)/segments⌉ steps (the last one
-        shorter: only the H+1 steps are simulated), each continued from the last one's full
-        physics state. A row whose clearance is <= its level
+        The rollout then runs in K pieces of L = ⌈(H+1)/K⌉ steps (the last one shorter: only
+        the H+1 steps are simulated), each continued from the last one's full physics state. K
+        is ``segments``, or fewer where a piece would hold fewer than ``min_piece_steps``
+        rollout steps (rows x L, rows: the samples of one solve): each piece has a fixed cost (a
+        host call, a wake-up of the thread pool, a pass of the clearance) of about a
+        millisecond, which small batches do not earn back; with K = 1 the rows are evaluated in
+        one rollout. Each piece's clearance and stage costs are computed as it comes back, and
+        only those, not its sensor readings, are kept. A row whose clearance is <= its level
         (the solver passes -c_s, where the barrier gives the sample weight exactly 0) at any
-        state of a segment is not simulated after that segment: its later states repeat the
-        last one simulated. Its constraint entries are still <= ``dead_below``; its cost is
-        that of the shortened rollout, which the solver never reads for a dead sample. Rows
-        that stay alive get the same J and g as :meth:`evaluate`: the same rollouts bit for
-        bit, and g to float32 rounding (XLA compiles the clearance for segment-shaped arrays).
+        state of a piece is not simulated after that piece. Its constraint entries are the
+        minima over the states simulated, so still <= its level; its cost is that of the states
+        simulated (a lower bound), which the solver never reads for a dead sample. Rows that
+        stay alive get the same J and g as :meth:`evaluate`: the same rollouts bit for bit, and
+        J and g to float32 rounding (XLA compiles the clearance and the cost for piece-shaped
+        arrays).
         """
         segment = getattr(self.backend, "segment", None)
         if segment is None:  # MJX: one batched rollout
@@ -220,33 +239,36 @@ class UVMSProblem:
         lead, h = u.shape[:-2], u.shape[-2]
         threshold = jnp.broadcast_to(jnp.asarray(dead_below, u.dtype), lead)
         needed = threshold < jnp.inf
-        if not self.skip_dead:
+        rows = int(np.prod(lead))
+        segments = min(self.segments, rows * (h + 1) // max(1, self.min_piece_steps)) if self.skip_dead else 1
+        if segments <= 1:
             return self._evaluation(self.backend.sensordata(u, active=needed), u)
-        length = -(-(h + 1) // self.segments)
-        steps = length * self.segments
+        length = -(-(h + 1) // segments)
+        pieces = -(-(h + 1) // length)  # <= segments: no piece is empty
+        steps = length * pieces
         ctrl = jnp.concatenate([u, jnp.zeros((*lead, steps - h, u.shape[-1]), u.dtype)], axis=-2)
-        ctrl = jnp.moveaxis(ctrl.reshape(*lead, self.segments, length, u.shape[-1]), -3, 0)
+        ctrl = jnp.moveaxis(ctrl.reshape(*lead, pieces, length, u.shape[-1]), -3, 0)
         x0 = jnp.asarray(self.backend.initial_state_bits)
         bits = jnp.broadcast_to(x0, (*lead, x0.shape[0]))
-        ns = self.backend.model.nsensordata
+        t = jnp.arange(length)
 
         def piece(carry, c_and_steps):
-            bits, last, alive = carry
+            bits, alive = carry
             c, n = c_and_steps
-            sens, new_bits = segment(c, bits, alive, n)
-            sens = jnp.where(alive[..., None, None], sens, last[..., None, :])
-            g = task.clearance(sens, self.geometry)  # (..., L, 4)
-            alive = alive & jnp.all(jnp.min(g, axis=-1) > threshold[..., None], axis=-1)
+            sens, new_bits = segment(c, bits, alive, n)  # rows not alive: zeros
+            simulated = alive[..., None] & (t < n)  # (..., L)
+            g = jnp.where(simulated[..., None], task.clearance(sens, self.geometry), jnp.inf)
+            g = jnp.min(g, axis=-2)  # (..., 4)
+            terms = jnp.where(simulated, task.stage_terms(sens, self.geometry), 0.0)
+            alive = alive & jnp.all(g > threshold[..., None], axis=-1)
             bits = jnp.where(alive[..., None], new_bits, bits)
-            return (bits, sens[..., -1, :], alive), (sens, g)
+            return (bits, alive), (g, terms)
 
-        init = (bits, jnp.zeros((*lead, ns), u.dtype), needed)
-        valid = jnp.asarray([min(length, h + 1 - i * length) for i in range(self.segments)], jnp.int32)
-        _, (sens, g) = jax.lax.scan(piece, init, (ctrl, valid))
-        sens = jnp.moveaxis(sens, 0, -3).reshape(*lead, steps, ns)[..., : h + 1, :]
-        g = jnp.moveaxis(g, 0, -3).reshape(*lead, steps, g.shape[-1])[..., : h + 1, :]
-        cost = task.trajectory_cost(sens, u, self.geometry, self.control_weights)
-        return Evaluation(cost, jnp.min(g, axis=-2))
+        valid = jnp.asarray([min(length, h + 1 - i * length) for i in range(pieces)], jnp.int32)
+        _, (g, terms) = jax.lax.scan(piece, (bits, needed), (ctrl, valid))
+        terms = jnp.moveaxis(terms, 0, -2).reshape(*lead, steps)[..., : h + 1]
+        cost = task.cost_from_terms(terms, u, self.control_weights)
+        return Evaluation(cost, jnp.min(g, axis=0))
 
     def _state_clearance(self, sens: jnp.ndarray) -> jnp.ndarray:
         """min over the parts of g at each state, (..., T), from sensordata (..., T, ns).
