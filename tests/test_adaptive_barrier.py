@@ -336,12 +336,7 @@ def test_composed_update_is_bit_identical_to_the_unsplit_one():
     for (ci, k, st, cons, a), want in zip(_golden_cases(), _GOLDEN, strict=True):
         b = AdaptiveBarrier(**_GOLDEN_CONFIGS[ci])
         got = b.update(AdaptiveState(f(st[0]), f(st[1]), f(st[2])), k, S, jnp.asarray(cons), f(a))
-        assert float(got.hardness).hex() == want[1], (ci, k)
-        # offsets set at a quantile now sit one float above it (``alive_offset``): at most two
-        # floats above the unsplit values (c_max and the offset derived from it), never below
-        for value, old in ((got.offset, want[0]), (got.c_max, want[2])):
-            new_bits, old_bits = (int(np.float32(v).view(np.int32)) for v in (value, float.fromhex(old)))
-            assert 0 <= new_bits - old_bits <= 2, (ci, k, float(value), old)
+        assert tuple(float(x).hex() for x in got[:3]) == want, (ci, k)
         assert float(got.start) == 0.0  # calibrate="first": the emergence runs from p = 0
 
 
@@ -376,16 +371,3 @@ def test_2d_task_radius_08_all_feasible_over_20_seeds():
     m = ebmbd.EBMBD(num_samples=350, num_steps=100, temperature=0.01, barrier=AdaptiveBarrier())
     res = ebmbd.solve_batch(obstacles2d.problem(radius=0.8), m, seeds=range(20))
     assert np.all(res.feasible)
-
-
-def test_samples_tied_at_the_quantile_stay_alive():
-    """Margins saturated at a sensor's cutoff tie; the offset that keeps ρ alive must keep all of
-    them alive (g + c > 0, where the barrier is finite), not kill them together (g + c = 0)."""
-    g = jnp.asarray([-3.0] * 7 + [0.5, 1.0, 2.0], jnp.float32)  # 70 % saturated at -3
-    c = barriers.alive_offset(g, 0.5)
-    assert float(c) > 3.0 and float(c) == float(np.nextafter(np.float32(3.0), np.float32(np.inf)))
-    b = barriers.barrier_cost(g[:, None], c, jnp.float32(1.0))
-    assert bool(jnp.all(jnp.isfinite(b)))  # every sample alive
-    c_max = barriers.calibrated_c_max(g, barriers.margin_spread(g), 0.9, 0.0)
-    assert bool(jnp.all(jnp.isfinite(barriers.barrier_cost(g[:, None], c_max, jnp.float32(1.0)))))
-    assert float(barriers.alive_offset(g + 10.0, 0.5)) == 0.0  # enough feasible: still exactly 0

@@ -217,32 +217,22 @@ def margin_spread(g: jnp.ndarray) -> jnp.ndarray:
     return jnp.sqrt(jnp.sum(jnp.where(finite, (gf - mean) ** 2, 0.0)) / n)
 
 
-def _just_above(c: jnp.ndarray) -> jnp.ndarray:
-    """The next float above a positive finite offset ``c``, so that a sample with g = -c has
-    g + c > 0 (alive: the barrier is finite only there) rather than g + c = 0 (dead). Samples
-    whose readings tie at the quantile, such as distances saturated at a sensor's cutoff, stay
-    alive together instead of dying together. Zero and +inf are returned unchanged."""
-    return jnp.where((c > 0) & jnp.isfinite(c), jnp.nextafter(c, jnp.inf), c)
-
-
 def alive_offset(g: jnp.ndarray, fraction: float) -> jnp.ndarray:
-    """max(0, -Q_{1-ρ}(g)), ρ = ``fraction``, moved to the next float where positive: the
-    smallest offset c >= 0 at which a fraction ρ of the samples (margins ``g`` (N,), NaN counted
-    dead) has g + c > 0, i.e. is alive. +inf where too few are finite."""
-    return _just_above(jnp.maximum(0.0, -_finite_quantile(g, 1.0 - fraction)))
+    """max(0, -Q_{1-ρ}(g)), ρ = ``fraction``: the smallest offset c >= 0 at which a fraction ρ of
+    the samples (margins ``g`` (N,), NaN counted dead) has g + c >= 0. +inf where too few are finite."""
+    return jnp.maximum(0.0, -_finite_quantile(g, 1.0 - fraction))
 
 
 def calibrated_c_max(
     g: jnp.ndarray, sigma_g: jnp.ndarray, initial_alive: float, spread_floor: float
 ) -> jnp.ndarray:
-    """Step 1: c_max = -Q_{1-ρ₀}(g) from the first step's margins ``g`` (N,), ρ₀ = ``initial_alive``
-    (the next float above it, so that the sample at the quantile is alive: see ``alive_offset``).
+    """Step 1: c_max = -Q_{1-ρ₀}(g) from the first step's margins ``g`` (N,), ρ₀ = ``initial_alive``.
 
     Where that quantile offset is <= 0 (at least ρ₀ of the samples already feasible) c_max is
     β σ_g, β = ``spread_floor``; where it is not finite (too many NaN samples) c_max is 0.
     """
     c_q = -_finite_quantile(g, 1.0 - initial_alive)
-    return jnp.where(jnp.isfinite(c_q), jnp.where(c_q > 0, _just_above(c_q), spread_floor * sigma_g), 0.0)
+    return jnp.where(jnp.isfinite(c_q), jnp.where(c_q > 0, c_q, spread_floor * sigma_g), 0.0)
 
 
 def next_offset(c_now, c_req, c_floor, envelope, rate, back_off: bool = True) -> jnp.ndarray:
