@@ -219,7 +219,13 @@ def margin_spread(g: jnp.ndarray) -> jnp.ndarray:
 
 def alive_offset(g: jnp.ndarray, fraction: float) -> jnp.ndarray:
     """max(0, -Q_{1-ρ}(g)), ρ = ``fraction``: the smallest offset c >= 0 at which a fraction ρ of
-    the samples (margins ``g`` (N,), NaN counted dead) has g + c >= 0. +inf where too few are finite."""
+    the samples (margins ``g`` (N,), NaN counted dead) has g + c >= 0. +inf where too few are finite.
+
+    The barrier is finite only where g + c > 0, so the sample at the quantile itself (and every
+    sample tied with it, as readings saturated at a sensor's cutoff are) is dead. Moving c one
+    float up to keep such ties alive was measured and is worse: on the finger task of
+    ``docs/mujoco.md`` the deep crossings of the post then pull the iterate onto the blocked
+    direct route (1 of 20 test seeds reached, against 17 of 20)."""
     return jnp.maximum(0.0, -_finite_quantile(g, 1.0 - fraction))
 
 
