@@ -1,0 +1,36 @@
+"""Time of the default EB-MBD on Table I: ``python benchmarks/default_time.py``.
+
+Solves the Table I task (50 seeds, 350 samples x 100 steps) with ``ebmbd.EBMBD(num_samples=350,
+num_steps=100)`` and prints the best of 3 batches' time per trajectory, its feasible fraction
+and mean cost. Compare two versions of the code by running it with each on the path, in turn
+(``PYTHONPATH=<checkout>/src python benchmarks/default_time.py``).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+import ebmbd
+from ebmbd.envs import obstacles2d
+
+
+def main() -> None:
+    problem = obstacles2d.problem()
+    method = ebmbd.EBMBD(num_samples=350, num_steps=100)
+    seeds = range(50)
+    res = ebmbd.solve_batch(problem, method, seeds=seeds)  # compiles
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        res = ebmbd.solve_batch(problem, method, seeds=seeds)
+        best = min(best, (time.perf_counter() - t0) / len(seeds))
+    print(
+        f"{ebmbd.__file__}: {best:.4f} s/trajectory, feasible {100 * np.mean(res.feasible):.0f} %, "
+        f"mean cost {np.mean(res.cost):.2f}"
+    )
+
+
+if __name__ == "__main__":
+    main()
