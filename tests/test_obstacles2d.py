@@ -67,7 +67,10 @@ def test_custom_circles_start_and_target():
 def table1_runs():
     problem = obstacles2d.problem()
     methods = obstacles2d.methods()
-    seeds = range(6)
+    # the paper's EB-MBD is feasible on about 30 % of seeds (Table I), and which seeds varies
+    # with float32 rounding (the tests compile with other XLA options than users' runs):
+    # 16 seeds make "some seed feasible and arrived" fail by chance about once in 200 runs
+    seeds = range(16)
     return problem, {n: ebmbd.solve_batch(problem, methods[n], seeds=seeds) for n in ("mbd", "eb-mbd")}
 
 
