@@ -225,7 +225,7 @@ def alive_offset(g: jnp.ndarray, fraction: float) -> jnp.ndarray:
     sample tied with it, as readings saturated at a sensor's cutoff are) is dead. Moving c one
     float up to keep such ties alive was measured and is worse: on the finger task of
     ``docs/mujoco.md`` the deep crossings of the post then pull the iterate onto the blocked
-    direct route (1 of 20 test seeds reached, against 17 of 20)."""
+    direct route (2 of 20 test seeds reached, against 18 of 20)."""
     return jnp.maximum(0.0, -_finite_quantile(g, 1.0 - fraction))
 
 
