@@ -8,12 +8,16 @@ and mean cost. Compare two versions of the code by running it with each on the p
 
 from __future__ import annotations
 
-import time
+import sys
+from pathlib import Path
 
 import numpy as np
 
 import ebmbd
 from ebmbd.envs import obstacles2d
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _timing import best_time  # noqa: E402
 
 
 def main() -> None:
@@ -21,11 +25,7 @@ def main() -> None:
     method = ebmbd.EBMBD(num_samples=350, num_steps=100)
     seeds = range(50)
     res = ebmbd.solve_batch(problem, method, seeds=seeds)  # compiles
-    best = float("inf")
-    for _ in range(3):
-        t0 = time.perf_counter()
-        res = ebmbd.solve_batch(problem, method, seeds=seeds)
-        best = min(best, (time.perf_counter() - t0) / len(seeds))
+    best = best_time(lambda: ebmbd.solve_batch(problem, method, seeds=seeds), repeats=3) / len(seeds)
     print(
         f"{ebmbd.__file__}: {best:.4f} s/trajectory, feasible {100 * np.mean(res.feasible):.0f} %, "
         f"mean cost {np.mean(res.cost):.2f}"

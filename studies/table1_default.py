@@ -13,7 +13,6 @@ each, measured in the same process (a ratio; absolute times depend on the machin
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 from pathlib import Path
 
@@ -21,6 +20,8 @@ import numpy as np
 
 import ebmbd
 from ebmbd.envs import obstacles2d
+from ebmbd.experiments.suite import with_noise
+from ebmbd.noise import GENERATORS
 
 
 def main() -> None:
@@ -28,9 +29,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=50)
     ap.add_argument("--start", type=int, default=0, help="first seed (seeds start..start+N-1)")
     ap.add_argument("--configs", default="", help="extra configurations from studies/default_probe.py")
-    ap.add_argument(
-        "--noise", choices=("threefry", "hash"), default=None, help="every method with this generator"
-    )
+    ap.add_argument("--noise", choices=GENERATORS, default=None, help="every method with this generator")
     a = ap.parse_args()
     problem = obstacles2d.problem()
     methods = {
@@ -44,7 +43,7 @@ def main() -> None:
         cfg = configs(350, 100)
         methods = {name: cfg[name] for name in a.configs.split(",")}
     if a.noise is not None:
-        methods = {name: dataclasses.replace(m, noise=a.noise) for name, m in methods.items()}
+        methods = {name: with_noise(m, a.noise) for name, m in methods.items()}
     for name, m in methods.items():
         r = ebmbd.solve_batch(problem, m, seeds=range(a.start, a.start + a.seeds))
         fd = obstacles2d.final_distance(r.states)

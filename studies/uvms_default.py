@@ -40,7 +40,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import time
 
 import numpy as np
@@ -49,6 +48,8 @@ import ebmbd
 from ebmbd import presets
 from ebmbd.envs import uvms
 from ebmbd.experiments.common import wilson_interval
+from ebmbd.experiments.suite import with_noise
+from ebmbd.noise import GENERATORS
 
 SAMPLES, STEPS = presets.UVMS_BUDGET["num_samples"], presets.UVMS_BUDGET["num_steps"]
 
@@ -107,16 +108,14 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seeds", default="0:50", help="A:B, the solve seeds A..B-1")
     p.add_argument("--configs", default="table2,default")
-    p.add_argument(
-        "--noise", choices=("threefry", "hash"), default=None, help="every config with this generator"
-    )
+    p.add_argument("--noise", choices=GENERATORS, default=None, help="every config with this generator")
     p.add_argument("--layouts", default="paper", help="comma-separated, of " + ",".join(LAYOUTS))
     a = p.parse_args()
     lo, hi = (int(v) for v in a.seeds.split(":"))
     seeds = range(lo, hi)
     table = configs()
     if a.noise is not None:
-        table = {k: dataclasses.replace(m, noise=a.noise) for k, m in table.items()}
+        table = {k: with_noise(m, a.noise) for k, m in table.items()}
     names = a.configs.split(",")
     unknown = [n for n in names if n not in table]
     if unknown:
