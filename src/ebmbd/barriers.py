@@ -29,6 +29,7 @@ from typing import Any, Literal, NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from ebmbd import quantiles
 from ebmbd.diffusion import progress
 
 Aggregation = Literal["min", "sum"]
@@ -205,7 +206,7 @@ class AdaptiveState(NamedTuple):
 def _finite_quantile(g: jnp.ndarray, q: float) -> jnp.ndarray:
     """q-quantile of ``g`` (N,), with NaN treated as -inf (a dead sample)."""
     g = jnp.where(jnp.isnan(g), -jnp.inf, g)
-    return jnp.quantile(g, q, method="lower")
+    return quantiles.quantile(g, q, method="lower")
 
 
 def margin_spread(g: jnp.ndarray) -> jnp.ndarray:

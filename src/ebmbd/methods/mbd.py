@@ -37,6 +37,7 @@ from typing import Any, ClassVar, Literal, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ebmbd import quantiles
 from ebmbd.barriers import AdaptiveBarrier, Barrier, aggregate_margin, barrier_cost
 from ebmbd.diffusion import noise_schedule, step_alpha_bar
 from ebmbd.methods.base import Method, feasible_mask, masked_softmax, positive_float, positive_int
@@ -249,7 +250,7 @@ def rescaled_cost(cost: jnp.ndarray, j_hat: jnp.ndarray, alive: jnp.ndarray) -> 
     ``j_hat`` = J + b is the augmented cost (+inf for dead samples); the barrier b is kept
     as it is, so μ is in units of the rescaled cost.
     """
-    typical = jnp.nanmedian(jnp.where(alive, jnp.abs(cost), jnp.nan))
+    typical = quantiles.nanmedian(jnp.where(alive, jnp.abs(cost), jnp.nan))
     typical = jnp.where(jnp.isfinite(typical) & (typical > 0), typical, 1.0)
     return REFERENCE_COST * cost / typical + (j_hat - cost)
 
@@ -265,7 +266,7 @@ def spread_weights(cost: jnp.ndarray, extra: jnp.ndarray, valid: jnp.ndarray, qu
     """
     j = jnp.where(valid, cost, jnp.nan)
     j_min = jnp.nanmin(j)
-    spread = jnp.nanquantile(j, quantile) - j_min
+    spread = quantiles.nanquantile(j, quantile) - j_min
     full = jnp.nanmax(j) - j_min
     spread = jnp.where(spread > 0, spread, jnp.where(full > 0, full, 1.0))
     spread = jnp.where(jnp.isfinite(spread), spread, 1.0)
