@@ -93,7 +93,9 @@ def _hash_normal(key, shape: tuple[int, ...]) -> jnp.ndarray:
     radius = jnp.sqrt(-2.0 * jnp.log(u))
     z1 = jnp.where((words[1] & 1) == 1, -radius, radius) * cos
     z2 = jnp.where((words[1] & 2) == 2, -radius, radius) * sin
-    return jnp.stack([z1, z2]).reshape(-1)[:size].reshape(shape)
+    # z1 then z2, flat; jnp.stack([z1, z2]).reshape(-1) holds the same numbers, but under vmap
+    # XLA's CPU code for that stack (a transposed concatenation) took twice as long as this
+    return jnp.concatenate([z1, z2])[:size].reshape(shape)
 
 
 def standard_normal(key, shape: tuple[int, ...], generator: Generator = "threefry") -> jnp.ndarray:
