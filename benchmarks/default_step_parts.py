@@ -9,7 +9,8 @@ augmented cost Ĵ, the spread-temperature weights, the weighted mean, the Adapti
 update, the method's whole step, the solver's loop body, and a whole solve divided by its
 S + 1 loop iterations. Parts timed alone fuse differently from the loop, so they need not add
 up to it. Also prints a float32 sort of one step's 350 numbers per seed against the
-integer-key sort of ``ebmbd.quantiles``. Run with ``EBMBD_CPU_DEVICES=1`` for one device.
+integer-key sort of ``ebmbd.quantiles`` (where the version on the path has it). Run with
+``EBMBD_CPU_DEVICES=1`` for one device.
 """
 
 from __future__ import annotations
@@ -23,7 +24,6 @@ import jax
 import jax.numpy as jnp
 
 import ebmbd
-from ebmbd import quantiles
 from ebmbd.envs import obstacles2d
 from ebmbd.problems import Evaluation
 from ebmbd.solver import run, sanitize, step_fn
@@ -87,6 +87,10 @@ def main() -> None:
     )
     for name, t in parts.items():
         print(f"  {name:46s} {t:7.3f} ms")
+    try:
+        from ebmbd import quantiles
+    except ImportError:  # a version of the library before ebmbd.quantiles
+        return
     g = jnp.where(jnp.isnan(ev.constraints[..., 0]), -jnp.inf, ev.constraints[..., 0])
     t_float = ms(jnp.sort, g)
     t_int = ms(quantiles.sort, g)
