@@ -180,9 +180,6 @@ class CircleFieldProblem(TrajectoryProblem):
         moving = sq > 0
         norm = jnp.sqrt(jnp.where(moving, sq, 1.0))
         gain = jnp.where(moving, step * jax.nn.sigmoid(0.1 * norm) / norm, 0.0)
-        # computed once: without the barrier XLA recomputes the sigmoid for the x and the y half
-        # of the stacked matmul operand (the same numbers, about 4 % more time per solve)
-        gain = jax.lax.optimization_barrier(gain)
         x0 = self.x0.astype(decisions.dtype)
         horizon = ux.shape[-1]
         # prefix sums as one matmul with an upper-triangular ones matrix: on the CPU this is
