@@ -34,13 +34,15 @@ def _same(a, b) -> None:
 def test_sort_returns_jnp_sort_values(seed):
     x = jnp.asarray(_rows(seed))
     _same(quantiles.sort(x), jnp.sort(x, axis=-1))
-    y = jnp.asarray(_rows(seed)[4:])
-    y = jnp.where(y == 0, 0.0, y)  # without signed zeros the bits agree too
-    got = np.asarray(quantiles.sort(y)).view(np.int32)
-    want = np.asarray(jnp.sort(y, axis=-1))
-    want = np.where(np.isnan(want), np.float32(np.nan), want).view(np.int32)
-    got = np.where(np.isnan(np.asarray(quantiles.sort(y))), np.float32(np.nan).view(np.int32), got)
-    np.testing.assert_array_equal(got, want)
+    # without signed zeros the bits agree too, NaN aside (every NaN comes back canonical)
+    y = jnp.where(x == 0, 0.0, x)
+    nan_bits = np.float32(np.nan).view(np.int32)
+
+    def bits(a):
+        a = np.asarray(a)
+        return np.where(np.isnan(a), nan_bits, a.view(np.int32))
+
+    np.testing.assert_array_equal(bits(quantiles.sort(y)), bits(jnp.sort(y, axis=-1)))
 
 
 @pytest.mark.parametrize("q", [0.0, 0.1, 0.5, 0.9, 1.0, 1 / 3])

@@ -2,7 +2,7 @@
 
 XLA's CPU sort of floating-point numbers maps both operands of every comparison to
 integers (JAX's total order on floats) inside the comparator; sorting those integers
-directly is several times faster (350 float32 numbers: about 6x, ``python
+directly is several times faster (25 rows of 350 float32 numbers: 5-6x, ``python
 benchmarks/default_step_parts.py``). :func:`sort` sorts order-preserving integer keys of
 the floats and turns them back into the same floats; :func:`quantile`,
 :func:`nanquantile` and :func:`nanmedian` read the sorted values with ``jax.numpy``'s own
