@@ -202,8 +202,14 @@ class CircleFieldProblem(TrajectoryProblem):
             """min over x_0..x_H of ``per_state(x, y)``, an (N, H) or (1, 1) array."""
             return jnp.minimum(jnp.min(per_state(px, py), axis=-1), per_state(sx, sy)[:, 0])
 
-        dist = jnp.sqrt((px - tx) ** 2 + (py - ty) ** 2)
-        cost = jnp.sum(dist[:, :-1], axis=-1) + 0.1 * jnp.sum(unorm[:, :-1], axis=-1) + 20.0 * dist[:, -1]
+        def dist(x, y):
+            return jnp.sqrt((x - tx) ** 2 + (y - ty) ** 2)
+
+        # stage costs on x_1..x_{H-1}, the terminal cost on x_H: the states are sliced before the
+        # distance, so XLA writes the H-1 stage distances once (the same numbers as slicing after
+        # it, which wrote all H and then a copy of H-1; benchmarks/default_step_parts.py)
+        stage = jnp.sum(dist(px[:, :-1], py[:, :-1]), axis=-1) + 0.1 * jnp.sum(unorm[:, :-1], axis=-1)
+        cost = stage + 20.0 * dist(px[:, -1], py[:, -1])
         grid = info.get("sdf_grid")
         if grid is not None:
             return Evaluation(cost, over_states(grid.lower_bound)[:, None])
