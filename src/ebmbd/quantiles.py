@@ -5,8 +5,8 @@ integers (JAX's total order on floats) inside the comparator; sorting those inte
 directly is several times faster (25 rows of 350 float32 numbers: 5-6x, ``python
 benchmarks/default_step_parts.py``). :func:`sort` sorts order-preserving integer keys of
 the floats and turns them back into the same floats; :func:`quantile`,
-:func:`nanquantile` and :func:`nanmedian` read the sorted values with ``jax.numpy``'s own
-index arithmetic (``jax._src.numpy.reductions._quantile``), so they return the same
+:func:`nanquantile` and :func:`nanmedian` read the sorted values with the index
+arithmetic of ``jax.numpy``'s quantile, so they return the same
 numbers as ``jnp.quantile(x, q, axis=-1, method=...)`` and the ``nan`` variants. Two
 differences, neither of which changes a comparison or a sum: -0.0 sorts before +0.0 (a
 quantile can be -0.0 where ``jax.numpy`` returns +0.0, or the reverse), and every NaN
