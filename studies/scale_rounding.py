@@ -55,13 +55,14 @@ def main() -> None:
     for name, (cs, gs) in SCALES.items():
         tasks = [F.task_2d(a.family, s, cs, gs) for s in seeds]
         arrived, final = [], []
-        for task, r in zip(tasks, suite.solve_tasks(tasks, method, a.batch)):
+        for task, r in zip(tasks, suite.solve_tasks(tasks, method, a.batch), strict=True):
             position = np.asarray(r["states"])[-1][:2]
             distance = float(np.linalg.norm(position - task.target))
             arrived.append(bool(r["feasible"]) and distance <= task.threshold)
             final.append(position)
         rows[name] = (np.array(arrived), np.array(final))
-        print(f"{name:22s} arrived {100 * np.mean(arrived):3.0f} %  ({time.perf_counter() - t0:.0f} s)", flush=True)
+        elapsed = time.perf_counter() - t0
+        print(f"{name:22s} arrived {100 * np.mean(arrived):3.0f} %  ({elapsed:.0f} s)", flush=True)
     base_arrived, base_final = rows["base"]
     print(f"\n{a.family}, {len(seeds)} test seeds, against the base task:")
     for name, (arrived, final) in rows.items():
