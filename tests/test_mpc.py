@@ -18,10 +18,12 @@ import numpy as np
 import pytest
 
 import ebmbd
+from ebmbd import mpc
 from ebmbd.diffusion import step_alpha_bar
 from ebmbd.envs import moving2d
 from ebmbd.methods.base import Method
 from ebmbd.mpc import Controller, Restoration, WarmStart, shift_plan, warm_start
+from ebmbd.solver import run as run_reverse_process
 
 HORIZON, STEPS, TOL = 40, 80, 0.5
 
@@ -231,6 +233,40 @@ def test_recovery_steps_bound_the_in_loop_solves():
         Controller(task, crash, recovery_steps=1)
 
 
+def test_first_restarts_keep_the_lowest_cost_feasible_solve():
+    """K cold first solves with the restart keys; the first plan is the feasible one of lowest J."""
+    sc = moving2d.scene(0, num_moving=2)
+    task = moving2d.Task(sc, horizon=HORIZON)
+    eb = ebmbd.EBMBD(num_samples=16, num_steps=8, temperature=0.01)
+    seed, k = 2, 6
+    params = task.params(moving2d.Plant(sc).measure(), 0)
+    base = jax.random.PRNGKey(seed)
+    keys = [jax.random.fold_in(base, 0)] + [
+        jax.random.fold_in(base, mpc._RESTART_KEY + i) for i in range(1, k)
+    ]
+    solve = jax.jit(lambda key: run_reverse_process(task.problem(params), eb, key))
+    solves = [solve(key) for key in keys]
+    cost = [float(o["cost"]) for o in solves]
+    ok = [bool(o["feasible"]) and float(o["margin"]) >= 0 for o in solves]
+    best = min((i for i in range(k) if ok[i]), key=lambda i: cost[i])
+    # the case: some solve is infeasible and cheaper than the best feasible one, which is not the first
+    assert any(not ok[i] and cost[i] < cost[best] for i in range(k)) and best != 0
+    ep = Controller(task, eb, replan_every=100, first_restarts=k).run(moving2d.Plant(sc), 1, seed=seed)
+    assert [c[2] for c in ep.first_candidates] == ok
+    np.testing.assert_allclose([c[0] for c in ep.first_candidates], cost, rtol=1e-5)
+    assert ep.first_pick == best and ep.first_feasible
+    np.testing.assert_allclose(
+        ep.ticks[0].action, task.action(np.asarray(solves[best]["decision"])[0]), rtol=1e-5
+    )
+    assert ep.first_evaluations == k * 16 * 8
+    # one restart is the plain first solve
+    ep1 = Controller(task, eb, replan_every=100).run(moving2d.Plant(sc), 1, seed=seed)
+    assert ep1.first_pick == 0 and len(ep1.first_candidates) == 1
+    np.testing.assert_allclose(
+        ep1.ticks[0].action, task.action(np.asarray(solves[0]["decision"])[0]), rtol=1e-5
+    )
+
+
 def test_controller_rejects_bad_arguments():
     task = moving2d.Task(moving2d.scene(0), horizon=5)
     eb = ebmbd.EBMBD(num_samples=4, num_steps=4)
@@ -240,6 +276,8 @@ def test_controller_rejects_bad_arguments():
         Controller(task, eb, warm_steps=5)
     with pytest.raises(TypeError, match="warm_steps"):
         Controller(task, _Crash(num_samples=4, num_steps=4), warm_steps=2)
+    with pytest.raises(ValueError, match="first_restarts"):
+        Controller(task, eb, first_restarts=0)
 
 
 def _cli(*args):

@@ -32,6 +32,10 @@ state) and a method, and replans every ``replan_every`` control steps:
   its plan) proposes a third plan; the one with the largest margin is executed, and
   the tick's status says ``restored`` if it is feasible, ``unsafe`` if none is. An
   infeasible first plan is restored the same way, at rest.
+* **First plan.** Made at rest, before the episode. With ``first_restarts`` = K > 1
+  it is the best of K independent cold solves (different keys): the feasible one of
+  lowest model cost J, or, when none is feasible, the one of largest margin (a
+  multi-start, as local solvers restart from several guesses).
   With ``keep_better`` a feasible new plan must also cost less than the backup from the
   measured state, so that a poor warm replan cannot undo the progress of the plan it
   replaces (the backup is kept, status ``kept``).
@@ -265,6 +269,9 @@ class Restoration:
 _COMPILED: dict = {}
 
 
+_RESTART_KEY = 2_000_000  # keys of the first plan's restarts: fold_in(seed, _RESTART_KEY + i)
+
+
 def _is_positive_int(v) -> bool:
     return not isinstance(v, bool) and isinstance(v, int | np.integer) and v >= 1
 
@@ -327,6 +334,9 @@ class Episode:
     simulated_s: float
     replan_wall_s: float
     first_feasible: bool
+    #: (cost J, margin, feasible) of each of the first plan's cold solves, in key order
+    first_candidates: list = dataclasses.field(default_factory=list)
+    first_pick: int = 0  # which of them is the first plan
 
     @property
     def min_clearance(self) -> float:
@@ -383,6 +393,11 @@ class Controller:
             solve from noise. None: the method's S (a full cold solve). k < S runs k steps
             spread over the whole schedule, from noise (:func:`warm_start` from a zero plan
             at progress 0, forward-noised): a real-time loop bounds its recoveries so.
+        first_restarts: K >= 1 independent cold solves of the first plan, at rest, with
+            different keys (the first with the key of K = 1); the first plan is the
+            feasible one of lowest model cost J (when none is feasible, the one of
+            largest margin, which is then restored as usual). The choice reads only J
+            and g, never the task's success test.
 
     Compiled pieces are cached per ``task.cache_key`` (or the task's id when it has
     none): tasks with equal keys must build problems of the same structure, differing
@@ -403,6 +418,7 @@ class Controller:
     restore: bool = True
     recovery_steps: int | None = None
     keep_better: bool = False
+    first_restarts: int = 1
 
     def __post_init__(self):
         if not isinstance(self.method, Method):
@@ -436,6 +452,8 @@ class Controller:
                     f"recovery_steps must be <= method.num_steps ({self.method.num_steps}), "
                     f"got {self.recovery_steps}"
                 )
+        if not _is_positive_int(self.first_restarts):
+            raise ValueError(f"first_restarts must be a positive integer, got {self.first_restarts!r}")
         if not (np.isfinite(self.tighten) and self.tighten >= 0):
             raise ValueError(f"tighten must be a finite number >= 0, got {self.tighten!r}")
         if self.warm_from is not None and not (
@@ -575,6 +593,27 @@ class Controller:
             self._solve(which, params, plan, key)
         jax.block_until_ready(jax.random.fold_in(key, 1))  # the loop's per-tick keys
 
+    def _first_plan(self, params, base_key) -> tuple[dict, float, list, int]:
+        """The best of ``first_restarts`` cold solves: (result, wall s, candidates, index)."""
+        zero = np.zeros(tuple(self.task.decision_shape), np.float32)
+        best, pick, wall, candidates = None, 0, 0.0, []
+        for i in range(self.first_restarts):
+            key = jax.random.fold_in(base_key, 0 if i == 0 else _RESTART_KEY + i)
+            res, s = self._solve("first", params, zero, key)
+            wall += s
+            cost, margin = float(res["cost"]), float(res["margin"])
+            ok = bool(res["feasible"]) and margin >= 0 and math.isfinite(cost)
+            candidates.append((cost, margin, ok))
+            if best is None:
+                better = True
+            else:
+                b_cost, b_margin, b_ok = candidates[pick]
+                better = (ok and not b_ok) or (ok and b_ok and cost < b_cost)
+                better = better or (not ok and not b_ok and margin > b_margin)
+            if better:
+                best, pick = res, i
+        return best, wall, candidates, pick
+
     # -- the loop -------------------------------------------------------------
     def run(self, plant, steps: int, seed: int = 0, progress: Callable | None = None) -> Episode:
         """Run one episode of ``steps`` control steps on ``plant``; the first plan is made at rest."""
@@ -585,12 +624,11 @@ class Controller:
         if reset is not None:
             reset()
         shape = tuple(self.task.decision_shape)
-        zero = np.zeros(shape, np.float32)
         params = self.task.params(plant.measure(), 0)
-        first, first_s = self._solve("first", params, zero, jax.random.fold_in(base_key, 0))
+        first, first_s, candidates, pick = self._first_plan(params, base_key)
         plan = first["decision"].astype(np.float32)
         margin = float(first["margin"])
-        restorations, first_evaluations = 0, self._evaluations("first")
+        restorations, first_evaluations = 0, self._evaluations("first") * self.first_restarts
         if margin < 0 and self.shield and self.restore and not self.open_loop:  # at rest, before the episode
             rest, rest_s = self._solve("restore", params, plan, jax.random.fold_in(base_key, 1_000_000))
             restorations += 1
@@ -710,6 +748,8 @@ class Controller:
             simulated_s=steps * dt,
             replan_wall_s=replan_wall,
             first_feasible=bool(first["feasible"]),
+            first_candidates=candidates,
+            first_pick=pick,
         )
 
 

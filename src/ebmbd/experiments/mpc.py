@@ -15,7 +15,8 @@ with warm starts of ``--warm-steps`` reverse steps (same samples per step):
 * ``open-loop``: the first EB-MBD plan executed blind.
 
 Every first plan is the method's full cold solve, made before the episode starts
-(EB-MBD's is restored at rest if it is not feasible).
+(EB-MBD's is restored at rest if it is not feasible); with ``--first-restarts K`` it is
+the feasible one of lowest model cost of K cold solves with different keys.
 Each episode is written atomically to ``DIR/records/<method>__seed<k>.json``
 (executed states ``qpos``, ``success``, ``collided``, ``min_clearance``, the
 clearance over time and the tick log without wall times; deterministic, so a
@@ -69,6 +70,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--first-steps", type=int, default=None, help="steps of the first plan (uvms 60, 2d --steps)"
     )
     p.add_argument(
+        "--first-restarts",
+        type=int,
+        default=None,
+        help="cold solves of the first plan; the feasible one of lowest cost is kept (default 1)",
+    )
+    p.add_argument(
         "--estimate-current",
         type=int,
         default=None,
@@ -93,6 +100,7 @@ DEFAULTS = {
         recovery_steps=3,
         first_samples=128,
         first_steps=60,
+        first_restarts=1,
         estimate_current=1,
         keep_better=1,
     ),
@@ -108,6 +116,7 @@ DEFAULTS = {
         recovery_steps=None,  # None: the cold solve's --steps
         first_samples=None,  # None: --samples
         first_steps=None,  # None: --steps
+        first_restarts=1,
     ),
 }
 # the tightening δ_j = δ min(1, j / ramp) must exceed the drift that can accumulate
@@ -127,7 +136,7 @@ def settings(args) -> dict:
         if cfg[k] is None:
             cfg[k] = cfg[like]
     ints = ("replan_every", "warm_steps", "samples", "steps", "horizon", "episode_steps")
-    for k in (*ints, "recovery_steps", "first_samples", "first_steps"):
+    for k in (*ints, "recovery_steps", "first_samples", "first_steps", "first_restarts"):
         if isinstance(cfg[k], bool) or not isinstance(cfg[k], int) or cfg[k] < 1:
             raise ValueError(f"--{k.replace('_', '-')} must be a positive integer, got {cfg[k]!r}")
     if cfg["warm_steps"] > cfg["steps"]:
@@ -227,6 +236,7 @@ def controller(cfg: dict, name: str, task):
         initial_method=None if first == method else first,
         recovery_steps=cfg["recovery_steps"],
         keep_better=bool(cfg.get("keep_better", 0)),
+        first_restarts=cfg.get("first_restarts", 1),
         replan_every=cfg["replan_every"],
         warm_steps=cfg["warm_steps"],
         warm_from=cfg.get("warm_from", 0.5),
@@ -277,6 +287,8 @@ def episode(cfg: dict, name: str, seed: int, progress=None) -> tuple[dict, dict,
         "unsafe": ep.unsafe,
         "evaluations": ep.evaluations,
         "first_evaluations": ep.first_evaluations,
+        "first_candidates": [list(c) for c in ep.first_candidates],
+        "first_pick": ep.first_pick,
         "ticks": ticks,
     }
     timing = {

@@ -1,0 +1,106 @@
+"""UVMS closed loop: does the lowest-cost of K cold first plans enter the box, in the model?
+
+For each seed, the first plan of ``ebmbd reproduce mpc --task uvms`` (made at rest from
+the plant's first measurement, in still water) is solved K times with the keys the
+controller's ``first_restarts`` uses. Each candidate is rolled out in the model and
+the script prints its cost J, margin, and whether the wrist ends inside the box (at the
+plan's last state x_H), then the fraction of seeds whose lowest-cost feasible candidate
+among the first k ends inside, for k = 1, 2, 4, ... K. The box test is read here, for
+the measurement only; the controller's choice reads J and g alone.
+
+    PYTHONPATH=src python studies/mpc_uvms_first_plan.py --first-seed 100 --seeds 10 --restarts 8 \
+        [reproduce mpc flags, e.g. --margin 0.015]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import jax
+import numpy as np
+
+from ebmbd import mpc
+from ebmbd.envs.uvms import task as uvms_task
+from ebmbd.experiments import mpc as exp
+
+
+def candidates(cfg: dict, seed: int, restarts: int) -> list[dict]:
+    task, plant = exp.make_task(cfg, seed)
+    ctl = exp.controller(cfg, "eb-mbd", task)
+    ctl.compile((plant.data.qpos.copy(), plant.data.qvel.copy()))
+    task.reset()
+    params = task.params(plant.measure(), 0)  # the controller's first measurement
+    base_key = jax.random.PRNGKey(int(seed))
+    zero = np.zeros(tuple(task.decision_shape), np.float32)
+    geo = task.base.geometry
+    rows = []
+    for i in range(restarts):
+        key = jax.random.fold_in(base_key, 0 if i == 0 else mpc._RESTART_KEY + i)
+        res, wall = ctl._solve("first", params, zero, key)
+        u = np.asarray(task.base.actions(res["decision"]))[None]
+        (sens,) = task.rollout.host(params["state0"], u, False, np.zeros(3))
+        sens = sens.astype(np.float32)
+        inside = np.asarray(uvms_task.wrist_inside(sens, geo))[0]
+        wrist = np.asarray(uvms_task.sensor(sens, geo, "wrist_pos"))[0]
+        rows.append(
+            {
+                "cost": float(res["cost"]),
+                "margin": float(res["margin"]),
+                "feasible": bool(res["feasible"]) and float(res["margin"]) >= 0,
+                "inside_end": bool(inside[-1]),
+                "inside_any": bool(inside.any()),
+                "final_distance": float(np.linalg.norm(wrist[-1] - geo.target)),
+                "wall_s": wall,
+            }
+        )
+    return rows
+
+
+def pick(rows: list[dict]) -> dict:
+    ok = [r for r in rows if r["feasible"]]
+    return min(ok, key=lambda r: r["cost"]) if ok else max(rows, key=lambda r: r["margin"])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--restarts", type=int, default=8)
+    ap.add_argument("--json", help="write every candidate here")
+    args, rest = ap.parse_known_args(argv)
+    p = argparse.ArgumentParser()
+    exp.add_arguments(p)
+    rargs = p.parse_args(["--out", "unused", *rest])
+    cfg = exp.settings(rargs)
+    seeds = range(rargs.first_seed, rargs.first_seed + rargs.seeds)
+    table = {}
+    for s in seeds:
+        rows = candidates(cfg, s, args.restarts)
+        table[s] = rows
+        for i, r in enumerate(rows):
+            print(
+                f"seed {s} key {i}: J {r['cost']:9.2f}  margin {r['margin']:+.4f}  "
+                f"feasible {r['feasible']:d}  "
+                f"inside(x_H) {r['inside_end']:d}  inside(any) {r['inside_any']:d}  "
+                f"|wrist-target| {r['final_distance']:.3f} m  {r['wall_s']:.1f} s (shared)",
+                flush=True,
+            )
+    all_rows = [r for rows in table.values() for r in rows]
+    print(f"single solves: {sum(r['inside_end'] for r in all_rows)}/{len(all_rows)} end inside")
+    k = 1
+    while k <= args.restarts:
+        hits = sum(pick(rows[:k])["inside_end"] for rows in table.values())
+        print(f"lowest-cost feasible of the first {k}: {hits}/{len(table)} seeds end inside")
+        k *= 2
+    ins = [r["cost"] for r in all_rows if r["inside_end"]]
+    outs = [r["cost"] for r in all_rows if not r["inside_end"]]
+    if ins and outs:
+        print(f"median J: inside {np.median(ins):.2f}, outside {np.median(outs):.2f}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({str(s): rows for s, rows in table.items()}, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
