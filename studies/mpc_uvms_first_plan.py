@@ -10,6 +10,13 @@ the measurement only; the controller's choice reads J and g alone.
 
     PYTHONPATH=src python studies/mpc_uvms_first_plan.py --first-seed 100 --seeds 10 --restarts 8 \
         [reproduce mpc flags, e.g. --margin 0.015]
+
+``--records DIR`` instead reads the records of a ``reproduce mpc --task uvms`` run and
+prints, per episode, the executed wrist's smallest and final distance to the target
+(forward kinematics of the recorded qpos), the first plan's candidates (J, feasible)
+and the pick, and the outcome:
+
+    PYTHONPATH=src python studies/mpc_uvms_first_plan.py --records DIR --method eb-mbd
 """
 
 from __future__ import annotations
@@ -63,11 +70,45 @@ def pick(rows: list[dict]) -> dict:
     return min(ok, key=lambda r: r["cost"]) if ok else max(rows, key=lambda r: r["margin"])
 
 
+def executed(out: str, method: str) -> int:
+    """Per-episode wrist distances of a run's records (see the module doc)."""
+    from pathlib import Path
+
+    import mujoco
+
+    from ebmbd.envs import uvms
+
+    model = uvms.load_model()
+    data = mujoco.MjData(model)
+    geo = uvms_task.task_geometry(model)
+    paths = sorted(Path(out, "records").glob(f"{method}__seed*.json"))
+    for path in paths:
+        r = json.loads(path.read_text())
+        dist = []
+        for q in r["qpos"]:
+            data.qpos[:] = q
+            mujoco.mj_forward(model, data)
+            sens = data.sensordata[None, None].astype(np.float32)
+            wrist = np.asarray(uvms_task.sensor(sens, geo, "wrist_pos"))[0, 0]
+            dist.append(float(np.linalg.norm(wrist - geo.target)))
+        cands = " ".join(f"{c[0]:.0f}{'' if c[2] else '!'}" for c in r.get("first_candidates", []))
+        print(
+            f"seed {r['seed']:3d}: wrist-target min {min(dist):.3f} m at step {int(np.argmin(dist))}, "
+            f"final {dist[-1]:.3f} m; reached {r['reached']:d} collided {r['collided']:d} "
+            f"min clearance {r['min_clearance']:+.4f}; first J [{cands}] pick {r.get('first_pick', 0)}"
+        )
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--restarts", type=int, default=8)
     ap.add_argument("--json", help="write every candidate here")
+    ap.add_argument("--records", help="a reproduce mpc --task uvms run directory (see the module doc)")
+    ap.add_argument("--method", default="eb-mbd", help="with --records: the method's records")
     args, rest = ap.parse_known_args(argv)
+    if args.records:
+        return executed(args.records, args.method)
     p = argparse.ArgumentParser()
     exp.add_arguments(p)
     rargs = p.parse_args(["--out", "unused", *rest])

@@ -169,11 +169,17 @@ def test_an_infeasible_first_plan_is_restored_before_the_episode():
     task = moving2d.Task(sc, horizon=HORIZON, margin=0.1, margin_ramp=2)
     eb = ebmbd.EBMBD(num_samples=64, num_steps=30, temperature=0.01)
     crash = _Crash(num_samples=4, num_steps=2)
-    ctl = Controller(task, eb, replan_every=4, warm_steps=6, initial_method=crash)
-    ep = ctl.run(moving2d.Plant(sc), 12, seed=0)
-    assert not ep.first_feasible and ep.restorations >= 1
-    assert ep.ticks[0].margin >= 0  # the restored plan is feasible for the model
-    assert ep.min_clearance >= 0 and np.all(np.isfinite(ep.states))
+    for restore_from in ("both", "noise"):  # "both" also restores warm from the (NaN) plan
+        ctl = Controller(
+            task, eb, replan_every=4, warm_steps=6, initial_method=crash, restore_from=restore_from
+        )
+        ep = ctl.run(moving2d.Plant(sc), 12, seed=0)
+        assert not ep.first_feasible and ep.restorations >= 1
+        assert ep.ticks[0].margin >= 0  # the restored plan is feasible for the model
+        assert ep.min_clearance >= 0 and np.all(np.isfinite(ep.states))
+    assert Controller(task, eb, warm_steps=6, restore_from="both")._evaluations("restore") == 64 * (
+        30 + 3 * 6
+    )
     # without restoration the NaN plan is executed
     ctl.restore = False
     ep = ctl.run(moving2d.Plant(sc), 2, seed=0)
@@ -278,6 +284,8 @@ def test_controller_rejects_bad_arguments():
         Controller(task, _Crash(num_samples=4, num_steps=4), warm_steps=2)
     with pytest.raises(ValueError, match="first_restarts"):
         Controller(task, eb, first_restarts=0)
+    with pytest.raises(ValueError, match="restore_from"):
+        Controller(task, eb, restore_from="plan")
 
 
 def _cli(*args):

@@ -398,6 +398,12 @@ class Controller:
             feasible one of lowest model cost J (when none is feasible, the one of
             largest margin, which is then restored as usual). The choice reads only J
             and g, never the task's success test.
+        restore_from: ``"noise"``: the restoration solves from noise (then polishes warm).
+            ``"both"``: it also solves the restoration problem warm from the plan that
+            failed (``warm_steps`` from ``warm_from``) and polishes that; the feasible
+            candidate of the four with lowest cost J runs (the one of largest margin when
+            none is feasible). A plan that approached its goal and was pushed out of the
+            tube keeps its approach so; the solve from noise covers a basin that is lost.
 
     Compiled pieces are cached per ``task.cache_key`` (or the task's id when it has
     none): tasks with equal keys must build problems of the same structure, differing
@@ -419,6 +425,7 @@ class Controller:
     recovery_steps: int | None = None
     keep_better: bool = False
     first_restarts: int = 1
+    restore_from: Literal["noise", "both"] = "noise"
 
     def __post_init__(self):
         if not isinstance(self.method, Method):
@@ -460,6 +467,8 @@ class Controller:
             isinstance(self.warm_from, int | float) and 0 <= self.warm_from < 1
         ):
             raise ValueError(f"warm_from must be in [0, 1) or None, got {self.warm_from!r}")
+        if self.restore_from not in ("noise", "both"):
+            raise ValueError(f"restore_from must be 'noise' or 'both', got {self.restore_from!r}")
         if self.pad not in ("zeros", "repeat"):
             raise ValueError(f"pad must be 'zeros' or 'repeat', got {self.pad!r}")
 
@@ -482,6 +491,7 @@ class Controller:
             self.warm_from,
             self.tighten,
             self.recovery_steps,
+            self.restore_from,
         )
         hit = _COMPILED.get(key)
         if hit is not None and (task_key[0] != "id" or hit[0] is self.task):
@@ -514,8 +524,10 @@ class Controller:
                 return _run_reverse_process(task._problem(params), task._recovery(method, plan), key)
 
         elif which == "restore":  # restoration from noise, then a warm solve of the task from its plan
-            # (``plan`` is unused: a restoration from a plan that failed stays in its basin)
+            # (``plan`` is unused unless ``restore_from="both"``: a restoration from a plan that
+            # failed stays in its basin, which is what a plan that approaches its goal needs)
             base, steps, start = self.method, self.warm_steps or self.method.num_steps, self.warm_from
+            both = self.restore_from == "both"
 
             def go(params, plan, key):
                 problem = task._problem(params)
@@ -523,18 +535,33 @@ class Controller:
                 recovery = task._recovery(base, plan)
                 restored = _run_reverse_process(Restoration(problem), recovery, k1)["decision"]
                 rows = (check_rows, *plan.shape)
+
+                def check(x):
+                    ev = problem.evaluate(jnp.broadcast_to(x, rows))
+                    return aggregate_margin(ev.constraints)[0], ev.cost[0]
+
                 if not isinstance(base, MBD | MPPI | CEM):
-                    g = aggregate_margin(problem.evaluate(jnp.broadcast_to(restored, rows)).constraints)[0]
-                    return {"decision": restored, "margin": g}
+                    return {"decision": restored, "margin": check(restored)[0]}
                 polished = _run_reverse_process(problem, warm_start(base, restored, steps, start), k2)
-
-                def margin(x):
-                    return aggregate_margin(problem.evaluate(jnp.broadcast_to(x, rows)).constraints)[0]
-
-                g_r, g_p = margin(restored), margin(polished["decision"])
-                take = (g_p >= 0) | (g_p > g_r)
-                decision = jnp.where(take, polished["decision"], restored)
-                return {"decision": decision, "margin": jnp.where(take, g_p, g_r)}
+                (g_r, _), (g_p, _) = check(restored), check(polished["decision"])
+                if not both:
+                    take = (g_p >= 0) | (g_p > g_r)
+                    decision = jnp.where(take, polished["decision"], restored)
+                    return {"decision": decision, "margin": jnp.where(take, g_p, g_r)}
+                # also restore warm from ``plan`` and polish that; the feasible candidate of lowest
+                # cost runs, or the one of largest margin when none is feasible
+                k3, k4 = jax.random.fold_in(key, 1), jax.random.fold_in(key, 2)
+                warm = _run_reverse_process(Restoration(problem), warm_start(base, plan, steps, start), k3)
+                warm_polished = _run_reverse_process(
+                    problem, warm_start(base, warm["decision"], steps, start), k4
+                )
+                xs = jnp.stack([restored, polished["decision"], warm["decision"], warm_polished["decision"]])
+                g, j = jax.vmap(check)(xs)
+                ok = g >= 0
+                score = jnp.where(jnp.any(ok), jnp.where(ok, -j, -jnp.inf), g)
+                score = jnp.where(jnp.isnan(score), -jnp.inf, score)
+                i = jnp.argmax(score)
+                return {"decision": xs[i], "margin": g[i]}
 
         else:  # "check": the model margin and cost of one plan from the measured state
             rows = check_rows
@@ -576,7 +603,8 @@ class Controller:
         cold = min(self.recovery_steps or self.method.num_steps, self.method.num_steps)
         if which == "restore":
             polish = int(self.warm_steps or self.method.num_steps) if self._polishes else 0
-            return self.method.num_samples * (cold + polish)
+            warm = 2 * polish if self.restore_from == "both" else 0  # the warm restoration and its polish
+            return self.method.num_samples * (cold + polish + warm)
         return self.method.num_samples * cold
 
     def compile(self, measurement) -> None:

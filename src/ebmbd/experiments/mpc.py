@@ -76,6 +76,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="cold solves of the first plan; the feasible one of lowest cost is kept (default 1)",
     )
     p.add_argument(
+        "--restore-warm",
+        type=int,
+        default=None,
+        help="1: restorations also solve warm from the failed plan, the cheapest feasible runs (default 0)",
+    )
+    p.add_argument(
         "--estimate-current",
         type=int,
         default=None,
@@ -101,6 +107,7 @@ DEFAULTS = {
         first_samples=128,
         first_steps=60,
         first_restarts=1,
+        restore_warm=0,
         estimate_current=1,
         keep_better=1,
     ),
@@ -117,6 +124,7 @@ DEFAULTS = {
         first_samples=None,  # None: --samples
         first_steps=None,  # None: --steps
         first_restarts=1,
+        restore_warm=0,
     ),
 }
 # the tightening δ_j = δ min(1, j / ramp) must exceed the drift that can accumulate
@@ -237,6 +245,7 @@ def controller(cfg: dict, name: str, task):
         recovery_steps=cfg["recovery_steps"],
         keep_better=bool(cfg.get("keep_better", 0)),
         first_restarts=cfg.get("first_restarts", 1),
+        restore_from="both" if cfg.get("restore_warm", 0) else "noise",
         replan_every=cfg["replan_every"],
         warm_steps=cfg["warm_steps"],
         warm_from=cfg.get("warm_from", 0.5),
