@@ -13,8 +13,8 @@ the measurement only; the controller's choice reads J and g alone.
 
 ``--records DIR`` instead reads the records of a ``reproduce mpc --task uvms`` run and
 prints, per episode, the executed wrist's smallest and final distance to the target
-(forward kinematics of the recorded qpos), the first plan's candidates (J, feasible)
-and the pick, and the outcome:
+(forward kinematics of the recorded qpos), the first plan's candidates (J, ``!`` when
+infeasible) and the pick, the outcome, and the replan in force at a first collision:
 
     PYTHONPATH=src python studies/mpc_uvms_first_plan.py --records DIR --method eb-mbd
 """
@@ -91,11 +91,18 @@ def executed(out: str, method: str) -> int:
             sens = data.sensordata[None, None].astype(np.float32)
             wrist = np.asarray(uvms_task.sensor(sens, geo, "wrist_pos"))[0, 0]
             dist.append(float(np.linalg.norm(wrist - geo.target)))
+        clear = [float(c) for c in r["clearance"]]
+        hit = ""
+        if min(clear) < 0:
+            k = next(i for i, c in enumerate(clear) if c < 0)
+            before = [t for t in r["ticks"] if t["t"] <= k and t["status"] != "follow"]
+            last = f"{before[-1]['status']} at t = {before[-1]['t']}" if before else "none"
+            hit = f"; first collision at step {k} (last replan: {last})"
         cands = " ".join(f"{c[0]:.0f}{'' if c[2] else '!'}" for c in r.get("first_candidates", []))
         print(
             f"seed {r['seed']:3d}: wrist-target min {min(dist):.3f} m at step {int(np.argmin(dist))}, "
             f"final {dist[-1]:.3f} m; reached {r['reached']:d} collided {r['collided']:d} "
-            f"min clearance {r['min_clearance']:+.4f}; first J [{cands}] pick {r.get('first_pick', 0)}"
+            f"min clearance {r['min_clearance']:+.4f}; first J [{cands}] pick {r.get('first_pick', 0)}{hit}"
         )
     return 0
 
