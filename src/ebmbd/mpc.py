@@ -272,6 +272,14 @@ _COMPILED: dict = {}
 _RESTART_KEY = 2_000_000  # keys of the first plan's restarts: fold_in(seed, _RESTART_KEY + i)
 
 
+def _best_candidate(feasible, margins, costs, xp=jnp):
+    """Index of the feasible candidate of lowest cost J, or, when none is feasible, of the largest
+    margin; the first one on ties. ``feasible``, ``margins``, ``costs``: (C,). A NaN score counts
+    as the worst. ``xp``: ``jax.numpy`` inside a compiled solve, ``numpy`` on the host."""
+    score = xp.where(xp.any(feasible), xp.where(feasible, -costs, -xp.inf), margins)
+    return xp.argmax(xp.where(xp.isnan(score), -xp.inf, score))
+
+
 def _is_positive_int(v) -> bool:
     return not isinstance(v, bool) and isinstance(v, int | np.integer) and v >= 1
 
@@ -557,10 +565,7 @@ class Controller:
                 )
                 xs = jnp.stack([restored, polished["decision"], warm["decision"], warm_polished["decision"]])
                 g, j = jax.vmap(check)(xs)
-                ok = g >= 0
-                score = jnp.where(jnp.any(ok), jnp.where(ok, -j, -jnp.inf), g)
-                score = jnp.where(jnp.isnan(score), -jnp.inf, score)
-                i = jnp.argmax(score)
+                i = _best_candidate(g >= 0, g, j)
                 return {"decision": xs[i], "margin": g[i]}
 
         else:  # "check": the model margin and cost of one plan from the measured state
@@ -624,7 +629,7 @@ class Controller:
     def _first_plan(self, params, base_key) -> tuple[dict, float, list, int]:
         """The best of ``first_restarts`` cold solves: (result, wall s, candidates, index)."""
         zero = np.zeros(tuple(self.task.decision_shape), np.float32)
-        best, pick, wall, candidates = None, 0, 0.0, []
+        results, wall, candidates = [], 0.0, []
         for i in range(self.first_restarts):
             key = jax.random.fold_in(base_key, 0 if i == 0 else _RESTART_KEY + i)
             res, s = self._solve("first", params, zero, key)
@@ -632,15 +637,10 @@ class Controller:
             cost, margin = float(res["cost"]), float(res["margin"])
             ok = bool(res["feasible"]) and margin >= 0 and math.isfinite(cost)
             candidates.append((cost, margin, ok))
-            if best is None:
-                better = True
-            else:
-                b_cost, b_margin, b_ok = candidates[pick]
-                better = (ok and not b_ok) or (ok and b_ok and cost < b_cost)
-                better = better or (not ok and not b_ok and margin > b_margin)
-            if better:
-                best, pick = res, i
-        return best, wall, candidates, pick
+            results.append(res)
+        costs, margins, feasible = (np.asarray(c) for c in zip(*candidates, strict=True))
+        pick = int(_best_candidate(feasible, margins, costs, xp=np))  # NumPy: nothing compiles in the loop
+        return results[pick], wall, candidates, pick
 
     # -- the loop -------------------------------------------------------------
     def run(self, plant, steps: int, seed: int = 0, progress: Callable | None = None) -> Episode:
