@@ -15,7 +15,9 @@ The default is scale-free in exact arithmetic (``temperature="spread"`` reads J 
 its own spread, ``AdaptiveBarrier`` reads g through its own quantiles), so every row
 differs from the base only by rounding. Per row it prints arrived % (feasible and final
 distance <= the family's threshold), how many tasks flip (arrived on one, not the other)
-against the base, and how many final positions agree to 1e-6. If the rounding-only rows
+against the base, and how many final positions agree to 1e-6. Arrival is the suite's own rule
+(feasible by the solver and by the NumPy recomputation, and the NumPy final distance within
+the threshold). If the rounding-only rows
 flip as many tasks as the unit changes, the spread between the suite's variant rows is
 the chaos of the sampling process under rounding, not a dependence on units.
 """
@@ -48,7 +50,7 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=60, help="the first N test seeds (odd)")
     p.add_argument("--batch", type=int, default=10, help="tasks per compiled call")
     a = p.parse_args()
-    seeds = [s for s in range(10 * a.seeds) if F.seed_split(s) == "test"][: a.seeds]
+    seeds = F.split_seeds("test", a.seeds)
     method = ebmbd.EBMBD(num_samples=350, num_steps=100)
     rows = {}
     t0 = time.perf_counter()
@@ -56,10 +58,9 @@ def main() -> None:
         tasks = [F.task_2d(a.family, s, cs, gs) for s in seeds]
         arrived, final = [], []
         for task, r in zip(tasks, suite.solve_tasks(tasks, method, a.batch), strict=True):
-            position = np.asarray(r["states"])[-1][:2]
-            distance = float(np.linalg.norm(position - task.target))
-            arrived.append(bool(r["feasible"]) and distance <= task.threshold)
-            final.append(position)
+            record = suite._record(task, "eb-mbd", r)  # the suite's own record and arrival rule
+            arrived.append(suite._arrived(record))
+            final.append(record["states"][-1])
         rows[name] = (np.array(arrived), np.array(final))
         elapsed = time.perf_counter() - t0
         print(f"{name:22s} arrived {100 * np.mean(arrived):3.0f} %  ({elapsed:.0f} s)", flush=True)

@@ -361,10 +361,7 @@ def summarise(out: Path, fams: list[str], names: list[str], seeds: list[int]) ->
                 continue
             n = len(rs)
             feas = [_feasible(r) for r in rs]
-            arrived = [
-                ok and r.get("final_distance") is not None and r["final_distance"] <= r["threshold"]
-                for ok, r in zip(feas, rs, strict=True)
-            ]
+            arrived = [_arrived(r) for r in rs]
             rel = [common.to_float(r["cost"]) / best[r["seed"]] for ok, r in zip(feas, rs, strict=True) if ok]
             row = {
                 "tasks": n,
@@ -385,6 +382,12 @@ def summarise(out: Path, fams: list[str], names: list[str], seeds: list[int]) ->
 def _feasible(rec: dict) -> bool:
     """Feasible by the solver's own evaluation and by the independent NumPy recomputation."""
     return bool(rec["feasible_jax"] and rec["feasible_numpy"])
+
+
+def _arrived(rec: dict) -> bool:
+    """Feasible (:func:`_feasible`) and ‖p_H - p_r‖ <= the family's threshold (2D tasks only)."""
+    distance = rec.get("final_distance")
+    return _feasible(rec) and distance is not None and distance <= rec["threshold"]
 
 
 def _pct(v, ci) -> str:
