@@ -328,11 +328,54 @@ def batch_devices(problem, method: Method, host_callbacks: bool) -> list:
     return devices if devices[0].platform == "cpu" else devices[:1]
 
 
+#: Samples of one chunk of seeds on a CPU, in bytes: about one core's L2 cache. A batch whose
+#: per-seed sample arrays are larger than this is solved a chunk at a time (``seed_chunks``).
+CPU_CHUNK_BYTES = 1 << 20
+
+
+def seed_chunks(
+    problem, method: Method, per_device: int, platform: str, host_callbacks: bool
+) -> tuple[int, int]:
+    """``(chunks, chunk)``: how one device's ``per_device`` seeds are solved, ``chunks`` in turn.
+
+    A vmapped solve of many seeds passes every step's (seeds, N, *decision_shape) samples and
+    their rollouts through memory as whole arrays; on a CPU those of a few seeds stay in a
+    core's cache, those of 25 do not. So on a CPU the seeds run as a loop over chunks of about
+    :data:`CPU_CHUNK_BYTES` of samples at most, each chunk vmapped (``benchmarks/seed_chunks.py``
+    measures it): the largest such chunk that pads ``per_device`` by at most 10 %. Each seed's
+    computation is unchanged; only XLA's compilation of it for another batch shape may round
+    differently. GPUs, and problems that call back into host code (whose own threads want the
+    whole batch), get one chunk.
+    """
+    if platform != "cpu" or host_callbacks or per_device <= 1:
+        return 1, per_device
+    itemsize = jnp.dtype(jnp.result_type(float)).itemsize
+    seed_bytes = method.num_samples * math.prod(problem.decision_shape) * itemsize
+    for chunk in range(max(1, min(per_device, CPU_CHUNK_BYTES // seed_bytes)), 0, -1):
+        chunks = -(-per_device // chunk)
+        if chunks * chunk - per_device <= per_device // 10:  # at most 10 % of padding seeds
+            return chunks, chunk
+    return per_device, 1
+
+
+def _chunked_vmap(fn, chunks: int, chunk: int):
+    """``jax.vmap(fn)`` over ``chunks * chunk`` keys, evaluated as a loop over ``chunks`` vmaps."""
+    batched = jax.vmap(fn)
+    if chunks == 1:
+        return batched
+
+    def looped(keys):
+        out = jax.lax.map(batched, keys.reshape(chunks, chunk, *keys.shape[1:]))
+        return jax.tree.map(lambda a: a.reshape(chunks * chunk, *a.shape[2:]), out)
+
+    return looped
+
+
 def _compiled(problem, method: Method, num_seeds: int | None, diagnostics: bool):
     """AOT-compiled solve for ``num_seeds`` keys (None: a single unbatched key).
 
-    Returns ``(fn, compile_s, sharding, batch)``: a sharded batch is padded to
-    ``batch`` keys, a multiple of the device count (the padding is dropped).
+    Returns ``(fn, compile_s, sharding, batch)``: the batch is padded to ``batch`` keys, a
+    multiple of the device count and of the chunks (:func:`seed_chunks`); the padding is dropped.
     """
     cache_key = (method, num_seeds, diagnostics)
     hit = _CACHE.get(problem, cache_key)
@@ -341,13 +384,20 @@ def _compiled(problem, method: Method, num_seeds: int | None, diagnostics: bool)
     fn = partial(run, problem, method, diagnostics=diagnostics)
     sharding, batch = None, num_seeds
     if num_seeds is not None:
-        devices = batch_devices(problem, method, _calls_host(fn, _keys([0])[0]))
-        fn = jax.vmap(fn)
+        host = _calls_host(fn, _keys([0])[0])
+        devices = batch_devices(problem, method, host)
+        per_device = -(-num_seeds // len(devices))
+        chunks, chunk = seed_chunks(problem, method, per_device, devices[0].platform, host)
+        batch = len(devices) * chunks * chunk
+        fn = _chunked_vmap(fn, chunks, chunk)
         if len(devices) > 1:
             from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-            sharding = NamedSharding(Mesh(np.array(devices), ("seed",)), PartitionSpec("seed"))
-            batch = num_seeds + (-num_seeds % len(devices))
+            mesh = Mesh(np.array(devices), ("seed",))
+            sharding = NamedSharding(mesh, PartitionSpec("seed"))
+            if chunks > 1:  # each device maps over its own chunks
+                spec = PartitionSpec("seed")
+                fn = jax.shard_map(fn, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)
     keys = _keys([0] * (batch or 1))
     arg = keys if num_seeds is not None else keys[0]
     t0 = time.perf_counter()
