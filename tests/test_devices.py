@@ -58,11 +58,14 @@ def test_seed_chunks_hold_the_cache_budget_and_pad_little(samples, per_device):
     seed_bytes = samples * 70 * 2 * 4
     assert chunks * chunk >= per_device
     assert chunks * chunk - per_device <= per_device // 10
-    assert chunk == 1 or chunk * seed_bytes <= ebmbd.solver.CPU_CHUNK_BYTES
-    # the largest chunk within the budget is taken when it pads nothing
-    limit = max(1, min(per_device, ebmbd.solver.CPU_CHUNK_BYTES // seed_bytes))
-    if per_device % limit == 0:
-        assert chunk == limit
+    if per_device * seed_bytes <= 4 * ebmbd.solver.CPU_CHUNK_BYTES:
+        assert (chunks, chunk) == (1, per_device)  # small batches run as one vmap
+    else:  # the largest chunk within the budget is taken when it pads nothing
+        assert chunk == 1 or chunk * seed_bytes <= ebmbd.solver.CPU_CHUNK_BYTES
+        limit = max(1, min(per_device, ebmbd.solver.CPU_CHUNK_BYTES // seed_bytes))
+        assert chunks > 1 or limit == per_device
+        if per_device % limit == 0:
+            assert chunk == limit
     # GPUs and host callbacks get the whole batch at once
     assert ebmbd.solver.seed_chunks(problem, method, per_device, "gpu", False) == (1, per_device)
     assert ebmbd.solver.seed_chunks(problem, method, per_device, "cpu", True) == (1, per_device)
@@ -72,7 +75,7 @@ def test_chunked_batch_solves_every_seed_as_one_vmap_does(monkeypatch):
     """Chunks of seeds, with padding, give each seed the plan of the unchunked batch."""
     problem = obstacles2d.problem(horizon=12)
     method = ebmbd.EBMBD(num_samples=16, num_steps=4)
-    seeds = [3, 1, 4, 1, 5, 9, 2]  # with a repeat, and a count that needs padding
+    seeds = [3, 1, 4, 1, 5, 9, 2, 6, 5, 3, 5, 8, 9, 7, 9, 3, 2, 38, 4, 6, 26]  # repeats; padded chunks
     devices = len(ebmbd.solver.batch_devices(problem, method, False))
     per_device = -(-len(seeds) // devices)
     seed_bytes = 16 * 12 * 2 * np.dtype(np.float32).itemsize
@@ -80,7 +83,7 @@ def test_chunked_batch_solves_every_seed_as_one_vmap_does(monkeypatch):
     monkeypatch.setattr(ebmbd.solver, "CPU_CHUNK_BYTES", 2 * seed_bytes)  # chunks of 2 seeds
     chunks, chunk = ebmbd.solver.seed_chunks(problem, method, per_device, jax.devices()[0].platform, False)
     if jax.default_backend() == "cpu":
-        assert chunks > 1 and chunk == 2
+        assert chunks > 1 and chunk == 2 and chunks * chunk > per_device  # padded
     chunked = ebmbd.solve_batch(problem, method, seeds=seeds)
     ebmbd.solver.clear_cache()
     monkeypatch.setattr(ebmbd.solver, "CPU_CHUNK_BYTES", 1 << 62)
@@ -91,5 +94,6 @@ def test_chunked_batch_solves_every_seed_as_one_vmap_does(monkeypatch):
     np.testing.assert_allclose(chunked.cost, whole.cost, rtol=1e-5)
     np.testing.assert_allclose(chunked.actions, whole.actions, rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(chunked.cost[1], chunked.cost[3], rtol=1e-6)  # seed 1 twice
+    np.testing.assert_allclose(chunked.cost[4], chunked.cost[10], rtol=1e-6)  # seed 5 twice
     single = ebmbd.solve(problem, method, seed=9)
     np.testing.assert_allclose(chunked.cost[5], single.cost, rtol=1e-5)

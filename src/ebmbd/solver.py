@@ -342,7 +342,9 @@ def seed_chunks(
     their rollouts through memory as whole arrays; on a CPU those of a few seeds stay in a
     core's cache, those of 25 do not. So on a CPU the seeds run as a loop over chunks of about
     :data:`CPU_CHUNK_BYTES` of samples at most, each chunk vmapped (``benchmarks/seed_chunks.py``
-    measures it): the largest such chunk that pads ``per_device`` by at most 10 %. Each seed's
+    measures it): the largest such chunk that pads ``per_device`` by at most 10 %, where the
+    device's whole batch holds more than 4 such budgets (below that, on the Table I task at 175
+    samples x 25 seeds, the loop cost 3-7 % more than it saved). Each seed's
     computation is unchanged; only XLA's compilation of it for another batch shape may round
     differently. GPUs, and problems that call back into host code (whose own threads want the
     whole batch), get one chunk.
@@ -351,6 +353,8 @@ def seed_chunks(
         return 1, per_device
     itemsize = jnp.dtype(jnp.result_type(float)).itemsize
     seed_bytes = method.num_samples * math.prod(problem.decision_shape) * itemsize
+    if per_device * seed_bytes <= 4 * CPU_CHUNK_BYTES:  # a loop over small chunks costs more than it saves
+        return 1, per_device
     for chunk in range(max(1, min(per_device, CPU_CHUNK_BYTES // seed_bytes)), 0, -1):
         chunks = -(-per_device // chunk)
         if chunks * chunk - per_device <= per_device // 10:  # at most 10 % of padding seeds
