@@ -328,8 +328,8 @@ def batch_devices(problem, method: Method, host_callbacks: bool) -> list:
     return devices if devices[0].platform == "cpu" else devices[:1]
 
 
-#: Samples of one chunk of seeds on a CPU, in bytes: about one core's L2 cache. A batch whose
-#: per-seed sample arrays are larger than this is solved a chunk at a time (``seed_chunks``).
+#: Samples of one chunk of seeds on a CPU, in bytes: about one core's L2 cache. A device whose
+#: seeds' samples exceed 4 such budgets solves them a chunk at a time (``seed_chunks``).
 CPU_CHUNK_BYTES = 1 << 20
 
 
