@@ -273,6 +273,49 @@ def test_first_restarts_keep_the_lowest_cost_feasible_solve():
     )
 
 
+class _Recording:
+    """A task that records the step t of every measurement it is given, delegating the rest."""
+
+    def __init__(self, task):
+        self.task, self.calls, self.measured = task, [], []
+
+    def params(self, measurement, t):
+        self.calls.append(int(t))
+        self.measured.append(np.array(measurement))
+        return self.task.params(measurement, t)
+
+    def __getattr__(self, name):
+        return getattr(self.task, name)
+
+
+def test_hold_executes_n_steps_then_plans_from_the_measured_state():
+    sc = moving2d.scene(0, num_moving=2)
+    task = _Recording(moving2d.Task(sc, horizon=HORIZON))
+    eb = ebmbd.EBMBD(num_samples=64, num_steps=20, temperature=0.01)
+    hold, every, steps = 3, 4, 12
+    plant = moving2d.Plant(sc, drift=(0.02, 0.0), drift_noise=0.0)
+    ctl = Controller(task, eb, replan_every=every, warm_steps=2, hold_steps=hold)
+    ep = ctl.run(plant, steps, seed=0)
+    assert [t.status for t in ep.ticks[:hold]] == ["hold"] * hold and ep.ticks[hold].status != "hold"
+    assert all(np.allclose(t.action, 0) for t in ep.ticks[:hold])  # the hold action: zero
+    # the plant drifted during the hold (executed, logged), and every state was rechecked
+    np.testing.assert_allclose(ep.states[hold] - ep.states[0], [0.02 * hold, 0.0], atol=1e-9)
+    assert len(ep.ticks) == steps and ep.clearance.shape == (steps + 1,)
+    # a measurement at every hold step, the first plan from the one at step ``hold``, replans
+    # every ``every`` steps after it
+    assert task.calls == [*range(hold), hold, *range(hold + every, steps, every)]
+    np.testing.assert_allclose(task.measured[hold], ep.states[hold])
+    assert ep.first_feasible  # so the first plan is the cold solve from that measurement
+    params = task.task.params(ep.states[hold], hold)
+    solve = run_reverse_process(task.task.problem(params), eb, jax.random.fold_in(jax.random.PRNGKey(0), 0))
+    np.testing.assert_allclose(
+        ep.ticks[hold].action, task.action(np.asarray(solve["decision"])[0]), rtol=1e-5
+    )
+    assert ep.hold_steps == hold and ep.simulated_s == (steps - hold) * plant.dt
+    with pytest.raises(ValueError, match="hold_steps"):
+        ctl.run(moving2d.Plant(sc), hold, seed=0)
+
+
 def test_controller_rejects_bad_arguments():
     task = moving2d.Task(moving2d.scene(0), horizon=5)
     eb = ebmbd.EBMBD(num_samples=4, num_steps=4)
@@ -286,6 +329,9 @@ def test_controller_rejects_bad_arguments():
         Controller(task, eb, first_restarts=0)
     with pytest.raises(ValueError, match="restore_from"):
         Controller(task, eb, restore_from="plan")
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="hold_steps"):
+            Controller(task, eb, hold_steps=bad)
 
 
 def _cli(*args):
@@ -326,3 +372,17 @@ def test_killed_reproduce_mpc_resumes_with_identical_records(tmp_path):
     rec = json.loads(a[0].read_text())
     assert {"qpos", "success", "collided", "min_clearance"} <= set(rec)
     assert len(rec["qpos"]) == 31
+
+
+def test_reproduce_mpc_checks_hold_steps():
+    import argparse
+
+    from ebmbd.experiments import mpc as exp
+
+    p = argparse.ArgumentParser()
+    exp.add_arguments(p)
+    cfg = exp.settings(p.parse_args(["--out", "x", "--task", "uvms", "--hold-steps", "30"]))
+    assert cfg["hold_steps"] == 30 and exp.settings(p.parse_args(["--out", "x"]))["hold_steps"] == 0
+    for bad in ("-1", "150"):
+        with pytest.raises(ValueError, match="--hold-steps"):
+            exp.settings(p.parse_args(["--out", "x", "--task", "uvms", "--hold-steps", bad]))

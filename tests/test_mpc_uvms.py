@@ -77,3 +77,33 @@ def test_the_current_estimate_approaches_the_true_current():
             plant.step(action)
             task.observe(action)
         assert np.linalg.norm(wind - plant.current) < 0.04, (wind, plant.current)
+
+
+def test_after_a_hold_the_first_plan_is_made_in_the_estimated_current():
+    """The hold runs N zero-thrust steps on the plant while the current is estimated; the first
+    plan's problem is then rolled out from the measured state in that estimate."""
+    import ebmbd
+    from ebmbd.mpc import Controller
+
+    task = closed_loop.Task(horizon=5, estimate_current=True, nthread=1)
+    plant = closed_loop.Plant(current=0.1, gust=0.0, seed=1)
+    hold = 30
+    ctl = Controller(task, ebmbd.EBMBD(num_samples=4, num_steps=2), open_loop=True, hold_steps=hold)
+    seen = {}
+
+    def first_plan(params, key):  # the solve itself is not under test: record what it is given
+        seen.update(params=params, time=plant.data.time, problem=task.problem(params))
+        plan = np.zeros(task.decision_shape, np.float32)
+        return {"decision": plan, "feasible": True, "margin": 1.0, "cost": 0.0}, 0.0, [], 0
+
+    ctl._first_plan = first_plan
+    ep = ctl.run(plant, hold + 1, seed=0)
+    assert [t.status for t in ep.ticks] == ["hold"] * hold + ["follow"]
+    assert np.isclose(seen["time"], hold * plant.dt)  # planned after the N executed hold steps
+    assert all(np.allclose(t.action, 0) for t in ep.ticks)  # zero thrust, the arm still
+    assert np.linalg.norm(ep.states[hold, :3] - ep.states[0, :3]) > 0.01  # the hold drifted
+    wind = np.asarray(seen["problem"].wind)
+    np.testing.assert_allclose(wind, task.estimate.wind, rtol=1e-6)
+    assert np.linalg.norm(wind - plant.current) < 0.5 * np.linalg.norm(plant.current), (wind, plant.current)
+    s0 = np.asarray(seen["params"]["state0"])
+    assert np.linalg.norm(s0[1:4] - ep.states[hold, :3]) < 0.01  # from the measured state (2 mm noise)

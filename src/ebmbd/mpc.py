@@ -32,13 +32,22 @@ state) and a method, and replans every ``replan_every`` control steps:
   its plan) proposes a third plan; the one with the largest margin is executed, and
   the tick's status says ``restored`` if it is feasible, ``unsafe`` if none is. An
   infeasible first plan is restored the same way, at rest.
-* **First plan.** Made at rest, before the episode. With ``first_restarts`` = K > 1
+* **First plan.** Made at rest, before the episode (or after the hold, below). With ``first_restarts`` = K > 1
   it is the best of K independent cold solves (different keys): the feasible one of
   lowest model cost J, or, when none is feasible, the one of largest margin (a
   multi-start, as local solvers restart from several guesses).
   With ``keep_better`` a feasible new plan must also cost less than the backup from the
   measured state, so that a poor warm replan cannot undo the progress of the plan it
   replaces (the backup is kept, status ``kept``).
+* **Hold.** With ``hold_steps`` = N > 0 the episode starts with N control steps of the
+  hold action (the task's action of the zero decision row: thrusters off and the arm
+  still for the UVMS), executed on the plant and logged (status ``"hold"``) like every
+  other step. The task is given a measurement at every one of them
+  (``task.params``), so a task that estimates a disturbance (the UVMS current) has
+  measured it when the first plan is made, at step N, from the measured state, with
+  the model in the estimated disturbance. The first plan's solve is untimed, as at
+  rest: the plant waits for it (a real vehicle would keep station meanwhile). The
+  hold counts against the episode's ``steps``.
 * **Tick log.** One :class:`Tick` per control step: state, action, min clearance of
   the plant, barrier offset c at the replan's first step, solve time, whether the
   backup was used, status.
@@ -308,7 +317,7 @@ class Tick:
             feasible, the restoration's plan is), ``"unsafe"`` (no plan feasible from the
             measurement), ``"kept"`` (the new plan was feasible but cost more than the
             executed plan's remainder, which stays: ``keep_better``), ``"follow"`` (no
-            replan this tick).
+            replan this tick), ``"hold"`` (one of the ``hold_steps`` before the first plan).
         margin: model margin of the executed plan when it was checked last.
     """
 
@@ -345,6 +354,8 @@ class Episode:
     #: (cost J, margin, feasible) of each of the first plan's cold solves, in key order
     first_candidates: list = dataclasses.field(default_factory=list)
     first_pick: int = 0  # which of them is the first plan
+    hold_steps: int = 0  # control steps of the hold before the first plan (in ``ticks``)
+    hold_wall_s: float = 0.0  # wall time of the hold's steps and measurements (not in ``loop_wall_s``)
 
     @property
     def min_clearance(self) -> float:
@@ -412,6 +423,11 @@ class Controller:
             candidate of the four with lowest cost J runs (the one of largest margin when
             none is feasible). A plan that approached its goal and was pushed out of the
             tube keeps its approach so; the solve from noise covers a basin that is lost.
+        hold_steps: N >= 0 control steps of the hold action at the start of each episode,
+            with a measurement given to the task at each (see *Hold* in the module
+            docstring); the first plan is then made at step N from the measured state.
+            They count against the episode's steps; the real-time factor covers the
+            steps after the first plan.
 
     Compiled pieces are cached per ``task.cache_key`` (or the task's id when it has
     none): tasks with equal keys must build problems of the same structure, differing
@@ -434,6 +450,7 @@ class Controller:
     keep_better: bool = False
     first_restarts: int = 1
     restore_from: Literal["noise", "both"] = "noise"
+    hold_steps: int = 0
 
     def __post_init__(self):
         if not isinstance(self.method, Method):
@@ -467,6 +484,8 @@ class Controller:
                     f"recovery_steps must be <= method.num_steps ({self.method.num_steps}), "
                     f"got {self.recovery_steps}"
                 )
+        if not (_is_int(self.hold_steps) and self.hold_steps >= 0):
+            raise ValueError(f"hold_steps must be an integer >= 0 (control steps), got {self.hold_steps!r}")
         if not _is_positive_int(self.first_restarts):
             raise ValueError(f"first_restarts must be a positive integer, got {self.first_restarts!r}")
         if not (np.isfinite(self.tighten) and self.tighten >= 0):
@@ -644,7 +663,8 @@ class Controller:
 
     # -- the loop -------------------------------------------------------------
     def run(self, plant, steps: int, seed: int = 0, progress: Callable | None = None) -> Episode:
-        """Run one episode of ``steps`` control steps on ``plant``; the first plan is made at rest."""
+        """Run one episode of ``steps`` control steps on ``plant`` (the hold's included); the first
+        plan is made at rest, or after the ``hold_steps``."""
         if not _is_positive_int(steps):
             raise ValueError(f"steps must be a positive integer, got {steps!r}")
         base_key = jax.random.PRNGKey(int(seed))
@@ -652,7 +672,26 @@ class Controller:
         if reset is not None:
             reset()
         shape = tuple(self.task.decision_shape)
-        params = self.task.params(plant.measure(), 0)
+        hold = int(self.hold_steps)
+        if hold >= steps:
+            raise ValueError(f"hold_steps ({hold}) must be < the episode's steps ({steps}); shorten the hold")
+        ticks, states, clear = [], [], []
+        hold_action = np.asarray(self.task.action(np.zeros(shape[1:], np.float32)), np.float64)
+        t_hold = time.perf_counter()
+        for t in range(hold):  # the hold: measure (the task's estimates run), execute the hold action
+            self.task.params(plant.measure(), t)
+            state = np.asarray(plant.state(), np.float64)
+            c = float(plant.clearance())
+            ticks.append(Tick(t, state.tolist(), hold_action.tolist(), c, 0.0, 0.0, False, "hold", math.nan))
+            states.append(state)
+            clear.append(c)
+            plant.step(hold_action)
+            if observe is not None:
+                observe(hold_action)
+            if progress is not None:
+                progress(t)
+        hold_wall = time.perf_counter() - t_hold
+        params = self.task.params(plant.measure(), hold)
         first, first_s, candidates, pick = self._first_plan(params, base_key)
         plan = first["decision"].astype(np.float32)
         margin = float(first["margin"])
@@ -668,18 +707,18 @@ class Controller:
         index = 0  # row of ``plan`` applied next
         backup_used = False
         pending = None  # (plan, activate_at, row, margin, backup_used, offset) in the real-time loop
-        ticks, states, clear = [], [], []
         replans = backups = unsafe = evaluations = cold_replans = 0
         replan_wall = 0.0
         replan_kind = "warm" if self.warm_steps else "cold"
         dt = float(plant.dt)
         t_loop = time.perf_counter()
-        for t in range(steps):
+        for t in range(hold, steps):
             status, solve_s = "follow", 0.0
             if pending is not None and t >= pending[1]:
                 plan, _, index, margin, backup_used, offset_c = pending
                 pending = None
-            if not self.open_loop and t > 0 and t % self.replan_every == 0 and pending is None:
+            since = t - hold  # steps since the first plan
+            if not self.open_loop and since > 0 and since % self.replan_every == 0 and pending is None:
                 params = self.task.params(plant.measure(), t)
                 shifted = shift_plan(plan, index, "zeros")  # the backup: the rest of the plan, then hold
                 guess = shift_plan(plan, index, self.pad)  # the warm start
@@ -773,11 +812,13 @@ class Controller:
             first_evaluations=first_evaluations,
             first_solve_s=first_s,
             loop_wall_s=loop_wall,
-            simulated_s=steps * dt,
+            simulated_s=(steps - hold) * dt,
             replan_wall_s=replan_wall,
             first_feasible=bool(first["feasible"]),
             first_candidates=candidates,
             first_pick=pick,
+            hold_steps=hold,
+            hold_wall_s=hold_wall,
         )
 
 

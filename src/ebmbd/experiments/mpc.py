@@ -16,7 +16,10 @@ with warm starts of ``--warm-steps`` reverse steps (same samples per step):
 
 Every first plan is the method's full cold solve, made before the episode starts
 (EB-MBD's is restored at rest if it is not feasible); with ``--first-restarts K`` it is
-the feasible one of lowest model cost of K cold solves with different keys.
+the feasible one of lowest model cost of K cold solves with different keys. With
+``--hold-steps N`` each episode starts with N steps of the hold action (zero thrust, the
+arm still) while the current is estimated; the first plan is then made from the measured
+state in the estimated current (the hold is part of the episode's ``--episode-steps``).
 Each episode is written atomically to ``DIR/records/<method>__seed<k>.json``
 (executed states ``qpos``, ``success``, ``collided``, ``min_clearance``, the
 clearance over time and the tick log without wall times; deterministic, so a
@@ -90,6 +93,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--keep-better", type=int, default=None, help="uvms: 1 keeps the executed plan when cheaper (shield)"
     )
+    p.add_argument(
+        "--hold-steps",
+        type=int,
+        default=None,
+        help="steps of the hold (zero action, measuring) before the first plan, in the episode (default 0)",
+    )
     p.add_argument("--realtime", action="store_true", help="delay plans by their wall time")
 
 
@@ -110,6 +119,7 @@ DEFAULTS = {
         restore_warm=0,
         estimate_current=1,
         keep_better=1,
+        hold_steps=0,
     ),
     "2d": dict(
         replan_every=2,
@@ -125,6 +135,7 @@ DEFAULTS = {
         first_steps=None,  # None: --steps
         first_restarts=1,
         restore_warm=0,
+        hold_steps=0,
     ),
 }
 # the tightening δ_j = δ min(1, j / ramp) must exceed the drift that can accumulate
@@ -147,6 +158,11 @@ def settings(args) -> dict:
     for k in (*ints, "recovery_steps", "first_samples", "first_steps", "first_restarts"):
         if isinstance(cfg[k], bool) or not isinstance(cfg[k], int) or cfg[k] < 1:
             raise ValueError(f"--{k.replace('_', '-')} must be a positive integer, got {cfg[k]!r}")
+    hold = cfg["hold_steps"]
+    if isinstance(hold, bool) or not isinstance(hold, int) or not 0 <= hold < cfg["episode_steps"]:
+        raise ValueError(
+            f"--hold-steps must be an integer in [0, --episode-steps = {cfg['episode_steps']}), got {hold!r}"
+        )
     if cfg["warm_steps"] > cfg["steps"]:
         raise ValueError(f"--warm-steps ({cfg['warm_steps']}) must be <= --steps ({cfg['steps']})")
     if cfg["recovery_steps"] > cfg["steps"]:
@@ -246,6 +262,7 @@ def controller(cfg: dict, name: str, task):
         keep_better=bool(cfg.get("keep_better", 0)),
         first_restarts=cfg.get("first_restarts", 1),
         restore_from="both" if cfg.get("restore_warm", 0) else "noise",
+        hold_steps=cfg.get("hold_steps", 0),
         replan_every=cfg["replan_every"],
         warm_steps=cfg["warm_steps"],
         warm_from=cfg.get("warm_from", 0.5),
@@ -298,10 +315,12 @@ def episode(cfg: dict, name: str, seed: int, progress=None) -> tuple[dict, dict,
         "first_evaluations": ep.first_evaluations,
         "first_candidates": [list(c) for c in ep.first_candidates],
         "first_pick": ep.first_pick,
+        "hold_steps": ep.hold_steps,
         "ticks": ticks,
     }
     timing = {
         "first_solve_s": ep.first_solve_s,
+        "hold_wall_s": ep.hold_wall_s,
         "loop_wall_s": ep.loop_wall_s,
         "replan_wall_s": ep.replan_wall_s,
         "simulated_s": ep.simulated_s,
