@@ -676,20 +676,37 @@ class Controller:
         if hold >= steps:
             raise ValueError(f"hold_steps ({hold}) must be < the episode's steps ({steps}); shorten the hold")
         ticks, states, clear = [], [], []
+
+        def execute(t, action, status, offset=0.0, solve_s=0.0, backup_used=False, margin=math.nan):
+            """Log tick ``t`` with the plant's state and true clearance, then apply ``action``."""
+            state = np.asarray(plant.state(), np.float64)
+            c = float(plant.clearance())
+            ticks.append(
+                Tick(
+                    t=t,
+                    state=state.tolist(),
+                    action=action.tolist(),
+                    clearance=c,
+                    offset=float(offset),
+                    solve_s=float(solve_s),
+                    backup_used=bool(backup_used),
+                    status=status,
+                    margin=float(margin),
+                )
+            )
+            states.append(state)
+            clear.append(c)
+            plant.step(action)
+            if observe is not None:
+                observe(action)
+            if progress is not None:
+                progress(t)
+
         hold_action = np.asarray(self.task.action(np.zeros(shape[1:], np.float32)), np.float64)
         t_hold = time.perf_counter()
         for t in range(hold):  # the hold: measure (the task's estimates run), execute the hold action
             self.task.params(plant.measure(), t)
-            state = np.asarray(plant.state(), np.float64)
-            c = float(plant.clearance())
-            ticks.append(Tick(t, state.tolist(), hold_action.tolist(), c, 0.0, 0.0, False, "hold", math.nan))
-            states.append(state)
-            clear.append(c)
-            plant.step(hold_action)
-            if observe is not None:
-                observe(hold_action)
-            if progress is not None:
-                progress(t)
+            execute(t, hold_action, "hold")
         hold_wall = time.perf_counter() - t_hold
         params = self.task.params(plant.measure(), hold)
         first, first_s, candidates, pick = self._first_plan(params, base_key)
@@ -771,31 +788,10 @@ class Controller:
                 else:
                     # the new plan was made for the state at t; apply it from row ``delay`` at t + delay
                     pending = (new_plan, t + delay, min(delay, shape[0]), new_margin, use_backup, new_off)
-            state = np.asarray(plant.state(), np.float64)
-            c = float(plant.clearance())
             row = plan[index] if index < shape[0] else np.zeros(shape[1:], np.float32)
             index += 1
             action = np.asarray(self.task.action(row), np.float64)
-            ticks.append(
-                Tick(
-                    t=t,
-                    state=state.tolist(),
-                    action=action.tolist(),
-                    clearance=c,
-                    offset=float(offset_c),
-                    solve_s=float(solve_s),
-                    backup_used=bool(backup_used),
-                    status=status,
-                    margin=float(margin),
-                )
-            )
-            states.append(state)
-            clear.append(c)
-            plant.step(action)
-            if observe is not None:
-                observe(action)
-            if progress is not None:
-                progress(t)
+            execute(t, action, status, offset_c, solve_s, backup_used, margin)
         loop_wall = time.perf_counter() - t_loop
         states.append(np.asarray(plant.state(), np.float64))
         clear.append(float(plant.clearance()))
