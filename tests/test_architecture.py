@@ -212,6 +212,15 @@ def test_every_listed_method_is_a_preset_and_builds():
         presets.method("nope")
 
 
+def test_the_default_preset_takes_only_the_budgets_size():
+    # a task's temperature, output rule and noise must not leak into the default
+    for budget in (presets.TABLE1_BUDGET, presets.UVMS_BUDGET):
+        m = presets.method("eb-mbd-default", **budget)
+        assert m == ebmbd.EBMBD(num_samples=budget["num_samples"], num_steps=budget["num_steps"])
+        assert m.temperature == "spread" and m.noise == "hash" and m.output_rule == "iterate"
+    assert presets.method("eb-mbd", **presets.TABLE1_BUDGET).temperature == 0.01  # the paper's
+
+
 def test_the_paper_schedule_is_written_once():
     literal = "c_max=0.8, kappa=0.31, mu=1.0"
     homes = [p for p in SRC.rglob("*.py") if literal in p.read_text()]

@@ -114,6 +114,21 @@ def test_comparison_resume_with_another_field_seed_is_refused(tmp_path):
             run.pending("field__mbd", [0], b)
 
 
+def test_method_settings_name_a_callable_the_same_in_every_process():
+    code = (
+        "from ebmbd import presets; from ebmbd.experiments import common; "
+        "print(common.method_settings(presets.method('direct-nlp-warm')))"
+    )
+    texts = set()
+    for prefix in ("", "import ebmbd; "):  # two processes, one with more allocated first
+        cmd = [sys.executable, "-c", prefix + code]
+        run = subprocess.run(cmd, capture_output=True, text=True, check=True)
+        texts.add(run.stdout)
+    assert len(texts) == 1, texts  # a resume in another process must see the same settings
+    (text,) = texts
+    assert "eb_mbd_warm_start" in text and " at 0x" not in text
+
+
 def test_table2_settings_cover_samples_and_steps():
     import argparse
 

@@ -12,7 +12,9 @@ Budgets (keyword arguments of the sampling methods):
 * :data:`UVMS_BUDGET`: 128 samples, 60 steps, λ = 2, ``output_rule="lowest-cost"``,
   ``noise="hash"`` (a tenth of the paper's Table II simulated steps).
 
-:func:`method` builds any name of :data:`PRESETS` at a given budget::
+:func:`method` builds any name of :data:`PRESETS` at a given budget (``"eb-mbd"`` is the
+paper's Table I schedule; ``"eb-mbd-default"`` is ``EBMBD(num_samples=N, num_steps=S)`` with
+every other argument at its default, which reads only the budget's size)::
 
     ebmbd.presets.method("mppi-penalty", **ebmbd.presets.TABLE1_BUDGET)
 """
@@ -52,11 +54,22 @@ def _no_temperature(kw: dict) -> dict:
     return {k: v for k, v in kw.items() if k != "temperature"}
 
 
+def default_eb_mbd(**budget) -> EBMBD:
+    """``EBMBD(num_samples=N, num_steps=S)``: the library's default EB-MBD at the budget's size.
+
+    Only ``num_samples`` and ``num_steps`` are read from ``budget``; its temperature, output
+    rule and noise are the paper's or a task's settings, which the default replaces by its own
+    (the spread temperature, ``AdaptiveBarrier``, the whole-run fallback and hash noise).
+    """
+    return EBMBD(**{k: budget[k] for k in ("num_samples", "num_steps") if k in budget})
+
+
 #: name -> builder from the sampling budget (``num_samples``, ``num_steps``,
 #: ``temperature`` and any other ``Method`` field); direct solvers ignore the budget.
 PRESETS: dict[str, Callable[..., Any]] = {
     "mbd": lambda **kw: MBD(**kw),
     "eb-mbd": lambda **kw: EBMBD(**kw, barrier=PAPER_2D_BARRIER),
+    "eb-mbd-default": default_eb_mbd,
     "eb-mbd-adaptive": lambda **kw: EBMBD(**kw, barrier=AdaptiveBarrier()),
     "eb-mbd-adaptive-sum": lambda **kw: EBMBD(**kw, barrier=AdaptiveBarrier(aggregation="sum")),
     "projected-mbd": lambda **kw: ProjectedMBD(**kw),
@@ -107,4 +120,5 @@ __all__ = [
     "method",
     "budget_of",
     "eb_mbd_warm_start",
+    "default_eb_mbd",
 ]

@@ -32,6 +32,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import sys
 import tempfile
 from collections.abc import Callable, Iterable, Sequence
@@ -197,9 +198,17 @@ def pending_seeds(out: Path, group: str, seeds: Iterable[int]) -> list[int]:
 # -- settings and their fingerprint ---------------------------------------------------------------
 
 
+_ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+>")
+
+
 def method_settings(method) -> str:
-    """The method's full configuration as text (its dataclass ``repr``, nested barrier included)."""
-    return repr(method)
+    """The method's full configuration as text (its dataclass ``repr``, nested barrier included).
+
+    A callable field (``DirectNLP(init=...)``) is named by its qualified name: Python's repr
+    of a function also prints its memory address, which differs in every process, so a
+    record made by one run would never match the settings of its resume.
+    """
+    return _ADDRESS.sub(">", repr(method))
 
 
 def problem_settings(problem, **extra) -> dict:

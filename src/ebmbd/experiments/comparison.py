@@ -10,7 +10,8 @@ Tasks (``--tasks``):
 * ``uvms``: the UVMS task (MuJoCo backend), when ``ebmbd.envs.uvms`` imports; only
   methods that run on host problems (not DirectNLP).
 
-Methods (``--methods``): MBD, EB-MBD with the paper's fixed schedule, EB-MBD with
+Methods (``--methods``): MBD, EB-MBD with the paper's fixed schedule, the library's default
+EB-MBD (``EBMBD(num_samples=N, num_steps=S)``, only the budget's size taken), EB-MBD with
 :class:`~ebmbd.barriers.AdaptiveBarrier` (min and sum aggregation; the sum variant
 runs on the per-circle vector constraint), MPPI (infinite and penalty constraint
 cost), constrained CEM, and the direct NLP (IPOPT) with the exact dynamics from a
@@ -41,6 +42,7 @@ TASKS = CIRCLE_TASKS + ["uvms"]
 METHODS = [
     "mbd",
     "eb-mbd",
+    "eb-mbd-default",
     "eb-mbd-adaptive",
     "eb-mbd-adaptive-sum",
     "mppi",
@@ -53,6 +55,7 @@ METHODS = [
 LABELS = {
     "mbd": "MBD",
     "eb-mbd": "EB-MBD (fixed schedule)",
+    "eb-mbd-default": "EB-MBD (default)",
     "eb-mbd-adaptive": "EB-MBD (adaptive, min)",
     "eb-mbd-adaptive-sum": "EB-MBD (adaptive, sum of logs)",
     "mppi": "MPPI (infinite cost)",
@@ -284,14 +287,16 @@ def figure(rows: dict, path: Path) -> None:
     fig, axes = plt.subplots(2, 1, figsize=(max(8, 1.6 * len(tasks) * len(names) / 4), 7), sharex=True)
     width = 0.8 / max(len(names), 1)
     x = np.arange(len(tasks))
+    palette = list(plt.get_cmap("tab10").colors) + ["black", "gold", "navy", "lime"]  # > 10 methods
     for j, n in enumerate(names):
         cost = [rows[t].get(n, {}).get("mean_cost", np.nan) for t in tasks]
         cost_h = [rows[t].get(n, {}).get("mean_cost_ci95", np.nan) for t in tasks]
         feas = [rows[t].get(n, {}).get("feasible_pct", np.nan) for t in tasks]
         feas_h = [rows[t].get(n, {}).get("feasible_pct_ci95", np.nan) for t in tasks]
         pos = x - 0.4 + width * (j + 0.5)
-        axes[0].bar(pos, cost, width, yerr=np.nan_to_num(cost_h), label=LABELS[n], capsize=2)
-        axes[1].bar(pos, feas, width, yerr=np.nan_to_num(feas_h), capsize=2)
+        color = palette[j % len(palette)]
+        axes[0].bar(pos, cost, width, yerr=np.nan_to_num(cost_h), label=LABELS[n], capsize=2, color=color)
+        axes[1].bar(pos, feas, width, yerr=np.nan_to_num(feas_h), capsize=2, color=color)
     axes[0].set_ylabel("mean cost (95 % CI)")
     axes[0].set_yscale("log")
     axes[1].set_ylabel("feasible % (95 % CI)")
