@@ -374,6 +374,24 @@ def test_killed_reproduce_mpc_resumes_with_identical_records(tmp_path):
     assert len(rec["qpos"]) == 31
 
 
+def test_reproduce_mpc_resume_refuses_episodes_of_another_planner(tmp_path):
+    import argparse
+
+    from ebmbd.experiments import mpc as exp
+
+    p = argparse.ArgumentParser()
+    exp.add_arguments(p)
+    args = p.parse_args(["--out", str(tmp_path / "m"), *SMALL, "--resume"])
+    saved = exp.saved_config(exp.settings(args))
+    assert "EBMBD(" in saved["planners"]["replan"]["eb-mbd"] and "version" in saved
+    (tmp_path / "m").mkdir()
+    earlier = dict(saved, planners=dict(saved["planners"], replan={"eb-mbd": "EBMBD(an earlier one)"}))
+    (tmp_path / "m" / "config.json").write_text(json.dumps(earlier))
+    with pytest.raises(ValueError, match="differ in planners"):
+        exp.main(args)
+    assert not list((tmp_path / "m" / "records").glob("*.json"))  # refused before any episode
+
+
 def test_reproduce_mpc_checks_hold_steps():
     import argparse
 

@@ -117,6 +117,19 @@ def test_suite_command_tiny_and_resume(tmp_path, capsys):
     assert records[0].stat().st_mtime_ns == first
     assert cli.main([*common, "--samples", "16", "--methods", "mbd", "--resume"]) == 2
     assert "other settings" in capsys.readouterr().err
+    # records of another default under the same name (an upgrade, an edit) are not reused
+    spath = out / "settings.json"
+    saved = json.loads(spath.read_text())
+    assert "EBMBD(" in saved["methods"]["eb-mbd"] and saved["version"] == ebmbd.__version__
+    edited = dict(saved, methods=dict(saved["methods"], **{"eb-mbd": "EBMBD(an earlier default)"}))
+    spath.write_text(json.dumps(edited))
+    assert cli.main([*argv, "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "the configuration of eb-mbd" in err and "new --out" in err
+    spath.write_text(json.dumps(dict(saved, version="0.0.1")))
+    assert cli.main([*argv, "--resume"]) == 2
+    assert "version ('0.0.1' then" in capsys.readouterr().err
+    assert records[0].stat().st_mtime_ns == first  # refused before anything was solved
 
 
 def test_shooting_reference_runs_on_family_tasks_and_is_checked_in_numpy():

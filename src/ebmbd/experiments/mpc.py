@@ -429,6 +429,18 @@ def clearance_figure(out: Path, cfg: dict, names, seeds, path: Path) -> Path | N
     return path
 
 
+def saved_config(cfg: dict) -> dict:
+    """``DIR/config.json``: the run's settings, the package version and every planner's full
+    configuration (replans and first plan), so that a resume never reuses the episodes of an
+    edited or upgraded method under the same name."""
+    plans = {k: planners(cfg, first=k == "first") for k in ("replan", "first")}
+    return dict(
+        cfg,
+        version=common._version(),
+        planners={k: {n: common.method_settings(m) for n, m in v.items()} for k, v in plans.items()},
+    )
+
+
 def main(args) -> int:
     from tqdm import tqdm
 
@@ -442,13 +454,16 @@ def main(args) -> int:
     out = common.prepare_out_dir(args.out, force=args.force, resume=args.resume)
     (out / "timing").mkdir(exist_ok=True)
     config_path = out / "config.json"
+    saved = saved_config(cfg)
     if config_path.exists() and args.resume:
         previous = json.loads(config_path.read_text())
-        if previous != json.loads(json.dumps(cfg)):
+        if previous != json.loads(json.dumps(saved)):
+            changed = sorted(k for k in set(previous) | set(saved) if previous.get(k) != saved.get(k))
             raise ValueError(
-                f"--resume: {config_path} was written with other settings {previous}; use a new --out"
+                f"--resume: {config_path} was written with other settings (they differ in "
+                f"{', '.join(changed)}); use a new --out"
             )
-    common.write_json_atomic(config_path, cfg)
+    common.write_json_atomic(config_path, saved)
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     todo = [(n, s) for s in seeds for n in names if common.load_record(out, n, s) is None]
     for name, seed in tqdm(todo, desc="episodes", unit="ep"):

@@ -255,11 +255,35 @@ def _record(task: F.Task, method: str, r: dict) -> dict:
     return rec
 
 
-def _settings(args, seeds) -> dict:
+def _settings(args, seeds, meths: dict) -> dict:
+    """What every record of a run depends on besides its family, method name and seed.
+
+    It holds each method's full configuration and the package version, so that a resume
+    never reuses the records of another default (a method's settings changed by an upgrade
+    or an edit) under the same method name.
+    """
     settings = {"split": args.split, "seeds": seeds, "samples": args.samples, "steps": args.steps}
     if getattr(args, "noise", None) is not None:
         settings["noise"] = args.noise
+    settings["version"] = common._version()
+    settings["methods"] = {k: common.method_settings(m) for k, m in meths.items()}
     return settings
+
+
+def _differences(old: dict, new: dict) -> str:
+    """The settings that differ between two runs, named (a method by its name)."""
+    keys = [k for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
+    out = []
+    for k in keys:
+        a, b = old.get(k), new.get(k)
+        if k == "methods" and isinstance(a, dict) and isinstance(b, dict):
+            changed = [m for m in sorted(set(a) | set(b)) if a.get(m) != b.get(m)]
+            out.append(f"the configuration of {', '.join(changed)}")
+        elif a is None:
+            out.append(f"{k} (not recorded by the earlier run)")
+        else:
+            out.append(f"{k} ({a!r} then, {b!r} now)")
+    return "; ".join(out)
 
 
 def with_noise(method, noise: str | None):
@@ -288,18 +312,22 @@ def main(args: argparse.Namespace) -> int:
     seeds = F.split_seeds(args.split, count)
     bases = base_families(args)
     out = common.prepare_out_dir(args.out, force=args.force, resume=args.resume)
-    settings = _settings(args, seeds)
+    meths = {
+        k: with_noise(m, getattr(args, "noise", None)) for k, m in methods(args.samples, args.steps).items()
+    }
+    settings = _settings(args, seeds, meths)
     spath = out / "settings.json"
     if args.resume and spath.exists():
         import json
 
         old = json.loads(spath.read_text())
-        if old != common._jsonable(settings):
-            raise common.RunDirError(f"--resume with other settings than {spath} ({old}); use a new --out")
+        new = common._jsonable(settings)
+        if old != new:
+            raise common.RunDirError(
+                f"--resume with other settings than {spath}: {_differences(old, new)}; its records "
+                "would not be this run's. Use a new --out"
+            )
     common.write_json_atomic(spath, settings)
-    meths = {
-        k: with_noise(m, getattr(args, "noise", None)) for k, m in methods(args.samples, args.steps).items()
-    }
     variants = [""] if args.no_variants else ["", *(f" / {v}" for v in F.SCALE_VARIANTS)]
     if args.variants_for is not None:
         with_variants = {m.strip() for m in args.variants_for.split(",") if m.strip()}
