@@ -18,7 +18,9 @@ paper's budget) and a Table I chunk (1750 x 70 x 2):
 from __future__ import annotations
 
 import math
+import sys
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -27,6 +29,9 @@ import numpy as np
 import ebmbd
 from ebmbd import noise, solver
 from ebmbd.envs import obstacles2d
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _timing import best_time  # noqa: E402
 
 
 def elementwise_normal(key, shape: tuple[int, ...]) -> jnp.ndarray:
@@ -55,13 +60,8 @@ def elementwise_normal(key, shape: tuple[int, ...]) -> jnp.ndarray:
 
 
 def best_ms(fn, *args, calls: int = 30) -> float:
-    jax.block_until_ready(fn(*args))
-    best = math.inf
-    for _ in range(calls):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        best = min(best, time.perf_counter() - t0)
-    return 1e3 * best
+    """Best of ``calls`` runs after a warm-up, in milliseconds."""
+    return 1e3 * best_time(fn, *args, repeats=calls)
 
 
 def main() -> None:

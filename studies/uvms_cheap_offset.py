@@ -34,10 +34,9 @@ import numpy as np
 import ebmbd
 from ebmbd import barriers, quantiles
 from ebmbd.barriers import AdaptiveBarrier, AdaptiveState, aggregate_margin
-from ebmbd.diffusion import step_alpha_bar
 from ebmbd.envs import uvms
 from ebmbd.experiments.common import wilson_interval
-from ebmbd.methods.mbd import EBMBD, MBDState
+from ebmbd.methods.mbd import EBMBD
 
 sys.path.insert(0, str(Path(__file__).parent))
 import uvms_default  # noqa: E402
@@ -105,16 +104,12 @@ class CostReadingEBMBD(EBMBD):
     """EB-MBD (one chain) that passes the samples' costs J to the barrier's update."""
 
     def step(self, state, k, samples, evaluation, problem):
-        j_hat = self.augmented_cost(state, k, evaluation)
-        alive = jnp.isfinite(j_hat)
-        weights = self.weights(state, k, evaluation, j_hat)
-        mean = jnp.tensordot(weights, samples, axes=1)
-        mean = self.post_mean(state, k, mean, problem)
-        mean = self.safeguard_mean(state, k, mean, samples, weights, alive, problem)
+        # the library's step, with its barrier update (which reads g only) replaced
+        new, alive = super().step(state, k, samples, evaluation, problem)
         bstate = self.barrier.update_with_costs(
             state.barrier, k, self.num_steps, evaluation.constraints, jnp.mean(alive), evaluation.cost
         )
-        return MBDState(jnp.sqrt(step_alpha_bar(self.schedule, k)) * mean, bstate), alive
+        return new._replace(barrier=bstate), alive
 
 
 def configs() -> dict:
