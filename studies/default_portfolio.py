@@ -54,7 +54,10 @@ def configs(n: int, s: int) -> dict:
     return {
         "default": ebmbd.EBMBD(**size),
         "chains2": ebmbd.EBMBD(**size, chains=2),
-        **{f"port-w-s{ell:g}": PortfolioEBMBD(**size, chains=2, chain_correlation=(0.0, ell)) for ell in (5.0, 10.0, 20.0)},
+        **{
+            f"port-w-s{ell:g}": PortfolioEBMBD(**size, chains=2, chain_correlation=(0.0, ell))
+            for ell in (5.0, 10.0, 20.0)
+        },
         "port-s10-s10": PortfolioEBMBD(**size, chains=2, chain_correlation=(10.0, 10.0)),
         "smooth-half": ebmbd.EBMBD(**size, noise_correlation=10.0, correlated_fraction=0.5),
     }
@@ -74,10 +77,16 @@ def main() -> None:
         for name in a.configs.split(","):
             t0 = time.time()
             res = suite.solve_tasks(tasks, cfg[name], len(tasks))
-            d = np.array([np.linalg.norm(r["states"][-1, :2] - t.target) for t, r in zip(tasks, res, strict=True)])
+            d = np.array(
+                [np.linalg.norm(r["states"][-1, :2] - t.target) for t, r in zip(tasks, res, strict=True)]
+            )
             feas = np.array([bool(r["feasible"]) for r in res])
             arr = feas & (d <= np.array([t.threshold for t in tasks]))
-            missed = [t.seed for t, a_ in zip(tasks, arr, strict=True) if not a_] if hasattr(tasks[0], "seed") else []
+            missed = (
+                [t.seed for t, a_ in zip(tasks, arr, strict=True) if not a_]
+                if hasattr(tasks[0], "seed")
+                else []
+            )
             print(
                 f"{fam:40s} {name:14s} feasible {100 * feas.mean():5.1f}  arrived {100 * arr.mean():5.1f}  "
                 f"final dist {d.mean():6.3f}  missed {missed}  ({time.time() - t0:.0f}s)",
