@@ -1,6 +1,7 @@
 """Research probe: a gradient-free local repair of the default's final iterate.
 
-    PYTHONPATH=src python studies/default_repair.py --seeds 30 --families circles-cluttered/unicycle/dist-quad
+    PYTHONPATH=src python studies/default_repair.py --seeds 30 --verbose \\
+        --families circles-cluttered/unicycle/dist-quad
 
 Where the default EB-MBD does not arrive, its last iterate often does reach the target, but
 through circles (``studies/default_trace.py``). This probe asks whether a local search from
@@ -72,6 +73,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=10, help="number of tune seeds per family")
     ap.add_argument("--keys", default=",".join(KEYS))
     ap.add_argument("--rounds", type=int, default=50)
+    ap.add_argument("--verbose", action="store_true", help="a line per seed and key")
     a = ap.parse_args()
     method = ebmbd.EBMBD(num_samples=350, num_steps=100)
     keys = a.keys.split(",")
@@ -87,12 +89,15 @@ def main() -> None:
             iterate = jnp.asarray(np.asarray(r.history.iterates)[-1])
             for k in keys:
                 x = repair(p, iterate, k, a.rounds, method.num_samples, t.seed)
-                g = np.asarray(p.evaluate(x[None]).constraints)
-                if np.min(g) >= 0:
-                    dx = float(np.linalg.norm(np.asarray(p.outputs(x)["states"])[-1, :2] - t.target))
-                    after[k].append((True, dx <= t.threshold))
-                else:
-                    after[k].append(base[-1])
+                margin = float(np.min(np.asarray(p.evaluate(x[None]).constraints)))
+                dx = float(np.linalg.norm(np.asarray(p.outputs(x)["states"])[-1, :2] - t.target))
+                after[k].append((True, dx <= t.threshold) if margin >= 0 else base[-1])
+                if a.verbose:
+                    print(
+                        f"  seed {t.seed:3d} output feasible {base[-1][0]!s:5s} distance {d:5.2f}; "
+                        f"repaired ({k}) margin {margin:7.3f} distance {dx:5.2f}",
+                        flush=True,
+                    )
         rows = [("solver output", base)] + [(f"repaired, {k}", v) for k, v in after.items()]
         for name, v in rows:
             f, arr = np.mean([x[0] for x in v]), np.mean([x[1] for x in v])
