@@ -26,15 +26,14 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from default_probe import outcomes  # studies/ is on the path when a study runs as a script
 
 import ebmbd
 from ebmbd.envs import families as F
-from ebmbd.experiments import suite
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,17 +85,11 @@ def main() -> None:
     for fam in a.families.split(","):
         tasks = [F.make_task(fam, s) for s in F.split_seeds("tune", a.seeds)]
         for name in a.configs.split(","):
-            t0 = time.time()
-            res = suite.solve_tasks(tasks, cfg[name], len(tasks))
-            d = np.array(
-                [np.linalg.norm(r["states"][-1, :2] - t.target) for t, r in zip(tasks, res, strict=True)]
-            )
-            feas = np.array([bool(r["feasible"]) for r in res])
-            arr = feas & (d <= np.array([t.threshold for t in tasks]))
+            feas, arr, d, _, seconds = outcomes(tasks, cfg[name])
             missed = [t.seed for t, ok in zip(tasks, arr, strict=True) if not ok]
             print(
                 f"{fam:40s} {name:8s} feasible {100 * feas.mean():5.1f}  arrived {100 * arr.mean():5.1f}  "
-                f"missed {missed}  ({time.time() - t0:.0f} s)",
+                f"missed {missed}  ({seconds:.0f} s)",
                 flush=True,
             )
     jax.clear_caches()

@@ -98,6 +98,20 @@ def configs(n: int, s: int) -> dict:
     }
 
 
+def outcomes(tasks: list, method) -> tuple:
+    """Solve ``tasks`` (one family) in one batch: per task feasible, arrived (feasible and within
+    the threshold), final distance and status, and the wall seconds of the whole call."""
+    t0 = time.time()
+    feas, arr, fd, status = [], [], [], []
+    for t, r in zip(tasks, suite.solve_tasks(tasks, method, len(tasks)), strict=True):
+        d = float(np.linalg.norm(r["states"][-1, :2] - t.target))
+        feas.append(bool(r["feasible"]))
+        arr.append(bool(r["feasible"]) and d <= t.threshold)
+        fd.append(d)
+        status.append(int(r["status"]))
+    return np.array(feas), np.array(arr), np.array(fd), status, time.time() - t0
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--configs", default="mbd,paper,adaptive,auto")
@@ -116,19 +130,12 @@ def main() -> None:
     for fam in a.families.split(","):
         tasks = [F.make_task(fam, s) for s in F.split_seeds("tune", a.seeds)]
         for name in names:
-            feas, arr, fd, status = [], [], [], []
-            t0 = time.time()
-            for t, r in zip(tasks, suite.solve_tasks(tasks, cfg[name], len(tasks)), strict=True):
-                d = np.linalg.norm(r["states"][-1, :2] - t.target)
-                feas.append(bool(r["feasible"]))
-                arr.append(bool(r["feasible"]) and d <= t.threshold)
-                fd.append(d)
-                status.append(int(r["status"]))
+            feas, arr, fd, status, seconds = outcomes(tasks, cfg[name])
             print(
                 f"{fam:40s} {name:12s} feasible {100 * np.mean(feas):5.1f}  arrived&feasible "
                 f"{100 * np.mean(arr):5.1f}  final dist {np.mean(fd):6.3f}  "
                 f"status {np.bincount(status, minlength=4).tolist()}  "
-                f"({time.time() - t0:.0f}s)",
+                f"({seconds:.0f}s)",
                 flush=True,
             )
 
