@@ -30,10 +30,9 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
-from default_probe import outcomes  # studies/ is on the path when a study runs as a script
+from default_probe import report_missed  # studies/ is on the path when a study runs as a script
 
 import ebmbd
-from ebmbd.envs import families as F
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,16 +81,7 @@ def main() -> None:
         phases = getattr(m, "phases", ((m.num_steps, m.num_samples),))
         total = sum(s * n for s, n in phases)
         print(f"{name}: phases {phases}, {total} evaluations", flush=True)
-    for fam in a.families.split(","):
-        tasks = [F.make_task(fam, s) for s in F.split_seeds("tune", a.seeds)]
-        for name in a.configs.split(","):
-            feas, arr, d, _, seconds = outcomes(tasks, cfg[name])
-            missed = [t.seed for t, ok in zip(tasks, arr, strict=True) if not ok]
-            print(
-                f"{fam:40s} {name:8s} feasible {100 * feas.mean():5.1f}  arrived {100 * arr.mean():5.1f}  "
-                f"missed {missed}  ({seconds:.0f} s)",
-                flush=True,
-            )
+    report_missed(a.families, a.seeds, cfg, a.configs)
     jax.clear_caches()
 
 

@@ -17,7 +17,7 @@ import argparse
 import dataclasses
 
 import jax.numpy as jnp
-from default_probe import outcomes  # studies/ is on the path when a study runs as a script
+from default_probe import report_missed  # studies/ is on the path when a study runs as a script
 
 import ebmbd
 from ebmbd.envs import families as F
@@ -70,16 +70,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=100)
     a = ap.parse_args()
     cfg = configs(a.samples, a.steps)
-    for fam in a.families.split(","):
-        tasks = [F.make_task(fam, s) for s in F.split_seeds("tune", a.seeds)]
-        for name in a.configs.split(","):
-            feas, arr, d, _, seconds = outcomes(tasks, cfg[name])
-            missed = [t.seed for t, ok in zip(tasks, arr, strict=True) if not ok]
-            print(
-                f"{fam:40s} {name:14s} feasible {100 * feas.mean():5.1f}  arrived {100 * arr.mean():5.1f}  "
-                f"final dist {d.mean():6.3f}  missed {missed}  ({seconds:.0f}s)",
-                flush=True,
-            )
+    report_missed(a.families, a.seeds, cfg, a.configs)
 
 
 if __name__ == "__main__":

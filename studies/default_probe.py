@@ -112,6 +112,21 @@ def outcomes(tasks: list, method) -> tuple:
     return np.array(feas), np.array(arr), np.array(fd), status, time.time() - t0
 
 
+def report_missed(families: str, seeds: int, cfg: dict, names: str) -> None:
+    """For each family (comma-separated) and configuration name: feasible %, arrived %, mean
+    final distance and the tune seeds missed, one line each."""
+    for fam in families.split(","):
+        tasks = [F.make_task(fam, s) for s in F.split_seeds("tune", seeds)]
+        for name in names.split(","):
+            feas, arr, d, _, seconds = outcomes(tasks, cfg[name])
+            missed = [t.seed for t, ok in zip(tasks, arr, strict=True) if not ok]
+            print(
+                f"{fam:40s} {name:14s} feasible {100 * feas.mean():5.1f}  arrived {100 * arr.mean():5.1f}  "
+                f"final dist {d.mean():6.3f}  missed {missed}  ({seconds:.0f}s)",
+                flush=True,
+            )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--configs", default="mbd,paper,adaptive,auto")
