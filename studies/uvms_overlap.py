@@ -49,16 +49,15 @@ class _Pipeline:
         self.states = None
 
     def start(self, ctrl: np.ndarray, rows: np.ndarray, steps: int) -> None:
-        states = self.states
-        self.job = self.pool.submit(self.backend.segment_numpy, ctrl, states, rows, np.float32, steps)
+        self.job = self.pool.submit(self.backend.segment_numpy, ctrl, self.states, rows, np.float32, steps)
 
-    def exchange(self, k, ctrl_next, alive, steps_next, ctrl_first, steps_first):
+    def begin(self, ctrl, rows, steps) -> None:
+        """Start the first piece from x_0, for the ``rows`` asked for."""
+        self.states = np.repeat(self.backend.initial_state, rows.shape[0], axis=0)
+        self.start(np.asarray(ctrl), np.asarray(rows, bool), int(steps))
+
+    def exchange(self, ctrl_next, alive, steps_next):
         """Wait for piece k, start piece k+1 (rows ``alive``), return piece k's readings."""
-        k = int(k)
-        if k == 0:  # the first piece starts here, from x_0, for every row asked for
-            b = alive.shape[0]
-            self.states = np.repeat(self.backend.initial_state, b, axis=0)
-            self.start(np.asarray(ctrl_first), np.asarray(alive, bool), int(steps_first))
         sens, self.states = self.job.result()
         if int(steps_next) > 0:
             self.start(np.asarray(ctrl_next), np.asarray(alive, bool), int(steps_next))
@@ -80,14 +79,14 @@ class OverlapUVMS(uvms.UVMSProblem):
         segments = min(self.segments, rows * (h + 1) // max(1, self.min_piece_steps)) if self.skip_dead else 1
         if segments <= 1:
             return super().evaluate_live(decisions, dead_below)
-        pipe = _PIPES.setdefault(id(self.backend), _Pipeline(self.backend))
+        pipe = _PIPES.get(id(self.backend)) or _PIPES.setdefault(id(self.backend), _Pipeline(self.backend))
         length = -(-(h + 1) // segments)
         pieces = -(-(h + 1) // length)
         steps = length * pieces
         nu = u.shape[-1]
         ns = self.backend.model.nsensordata
         ctrl = jnp.concatenate([u, jnp.zeros((*lead, steps - h, nu), u.dtype)], axis=-2)
-        ctrl = jnp.moveaxis(ctrl.reshape(*lead, pieces, length, nu), -2 - 1, 0)  # (P, N, L, nu)
+        ctrl = jnp.moveaxis(ctrl.reshape(*lead, pieces, length, nu), -3, 0)  # (P, N, L, nu)
         valid = jnp.asarray([min(length, h + 1 - i * length) for i in range(pieces)], jnp.int32)
         ctrl_next = jnp.concatenate([ctrl[1:], jnp.zeros_like(ctrl[:1])], axis=0)
         valid_next = jnp.concatenate([valid[1:], jnp.zeros((1,), jnp.int32)])
@@ -95,11 +94,9 @@ class OverlapUVMS(uvms.UVMSProblem):
         shape = jax.ShapeDtypeStruct((rows, length, ns), u.dtype)
 
         def piece(alive, xs):
-            k, c_next, n, n_next = xs
+            c_next, n, n_next = xs
             # alive: through piece k-1; piece k was simulated for the rows alive through k-2.
-            sens = io_callback(
-                pipe.exchange, shape, k, c_next, alive, n_next, ctrl[0], valid[0], ordered=True
-            )
+            sens = io_callback(pipe.exchange, shape, c_next, alive, n_next, ordered=True)
             simulated = alive[..., None] & (t < n)
             g = jnp.where(simulated[..., None], task.clearance(sens, self.geometry), jnp.inf)
             g = jnp.min(g, axis=-2)
@@ -107,7 +104,8 @@ class OverlapUVMS(uvms.UVMSProblem):
             alive = alive & jnp.all(g > threshold[..., None], axis=-1)
             return alive, (g, terms)
 
-        xs = (jnp.arange(pieces), ctrl_next, valid, valid_next)
+        io_callback(pipe.begin, None, ctrl[0], needed, valid[0], ordered=True)
+        xs = (ctrl_next, valid, valid_next)
         _, (g, terms) = jax.lax.scan(piece, needed, xs)
         terms = jnp.moveaxis(terms, 0, -2).reshape(*lead, steps)[..., : h + 1]
         cost = task.cost_from_terms(terms, u, self.control_weights)
