@@ -37,9 +37,9 @@ from ebmbd.methods.mbd import correlated
 KEYS = {"violation": 0.0, "violation-smooth": 10.0, "capped-smooth": 10.0}
 
 
-def repair(problem, x: jnp.ndarray, key: str, rounds: int, samples: int, seed: int) -> jnp.ndarray:
-    """The incumbent after ``rounds`` rounds of the (1+N) strategy from ``x`` under ``key``."""
-    evaluate = jax.jit(problem.evaluate)
+def repair(evaluate, x: jnp.ndarray, key: str, rounds: int, samples: int, seed: int) -> jnp.ndarray:
+    """The incumbent after ``rounds`` rounds of the (1+N) strategy from ``x`` under ``key``;
+    ``evaluate`` is the problem's (jitted) batch evaluation."""
     ell = KEYS[key]
 
     def rank(ev, j_cap):
@@ -48,9 +48,10 @@ def repair(problem, x: jnp.ndarray, key: str, rounds: int, samples: int, seed: i
         excess = np.maximum(0.0, cost - j_cap) if key == "capped-smooth" else np.zeros_like(cost)
         return excess, violation, cost
 
-    j0 = float(np.asarray(evaluate(x[None]).cost)[0])
+    start = evaluate(x[None])
+    j0 = float(np.asarray(start.cost)[0])
     j_cap = j0 + 0.05 * abs(j0)
-    best = tuple(float(a[0]) for a in rank(evaluate(x[None]), j_cap))
+    best = tuple(float(a[0]) for a in rank(start, j_cap))
     sigma, rng = 0.3, jax.random.PRNGKey(seed)
     for _ in range(rounds):
         rng, k = jax.random.split(rng)
@@ -87,8 +88,9 @@ def main() -> None:
             d = float(np.linalg.norm(np.asarray(out["states"])[-1, :2] - t.target))
             base.append((bool(r.feasible), bool(r.feasible) and d <= t.threshold))
             iterate = jnp.asarray(np.asarray(r.history.iterates)[-1])
+            evaluate = jax.jit(p.evaluate)  # compiled once per task, for every key
             for k in keys:
-                x = repair(p, iterate, k, a.rounds, method.num_samples, t.seed)
+                x = repair(evaluate, iterate, k, a.rounds, method.num_samples, t.seed)
                 margin = float(np.min(np.asarray(p.evaluate(x[None]).constraints)))
                 dx = float(np.linalg.norm(np.asarray(p.outputs(x)["states"])[-1, :2] - t.target))
                 after[k].append((True, dx <= t.threshold) if margin >= 0 else base[-1])
