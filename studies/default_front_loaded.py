@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 from default_probe import report_missed  # studies/ is on the path when a study runs as a script
@@ -82,7 +81,6 @@ def main() -> None:
         total = sum(s * n for s, n in phases)
         print(f"{name}: phases {phases}, {total} evaluations", flush=True)
     report_missed(a.families, a.seeds, cfg, a.configs)
-    jax.clear_caches()
 
 
 if __name__ == "__main__":

@@ -24,18 +24,15 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
 
-import ebmbd
 from ebmbd import barriers, quantiles
 from ebmbd.barriers import AdaptiveBarrier, AdaptiveState, aggregate_margin
 from ebmbd.envs import uvms
-from ebmbd.experiments.common import wilson_interval
 from ebmbd.methods.mbd import EBMBD
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -136,15 +133,11 @@ def main() -> None:
     table = {**uvms_default.configs(), **configs()}
     problem = uvms.problem()
     for name in a.configs.split(","):
-        t0 = time.time()
-        r = ebmbd.solve_batch(problem, table[name], seeds=seeds)
-        success = np.asarray(r.success, bool)
-        collided = np.min(np.asarray(r.extras["clearance"]), axis=-1) < 0
-        ci = wilson_interval(int(success.sum()), len(seeds))
+        r, success, collided, ci, seconds = uvms_default.solve_and_score(problem, table[name], seeds)
         print(
             f"{name:12s} success {100 * success.mean():3.0f} % [{100 * ci[0]:.0f}-{100 * ci[1]:.0f}]  "
             f"collided {100 * collided.mean():3.0f} %  mean cost {np.mean(np.asarray(r.cost)):.1f}  "
-            f"({time.time() - t0:.0f} s)",
+            f"({seconds:.0f} s)",
             flush=True,
         )
 

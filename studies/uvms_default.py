@@ -104,6 +104,17 @@ def configs() -> dict:
     }
 
 
+def solve_and_score(problem, method, seeds: list[int]) -> tuple:
+    """``solve_batch`` over ``seeds``: the result, success (S,), collided (S,) (any state with
+    g < 0), the success rate's 95 % Wilson interval and the wall seconds."""
+    t0 = time.perf_counter()
+    r = ebmbd.solve_batch(problem, method, seeds=seeds)
+    success = np.asarray(r.success, bool)
+    collided = np.min(np.asarray(r.extras["clearance"]), axis=-1) < 0
+    ci = wilson_interval(int(success.sum()), len(seeds))
+    return r, success, collided, ci, time.perf_counter() - t0
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seeds", default="0:50", help="A:B, the solve seeds A..B-1")
@@ -128,16 +139,12 @@ def main() -> None:
     for layout in layouts:
         problem = uvms.problem(layout=LAYOUTS[layout])
         for name in names:
-            t0 = time.perf_counter()
-            r = ebmbd.solve_batch(problem, table[name], seeds=seeds)
-            success = np.asarray(r.success, bool)
-            collided = np.min(np.asarray(r.extras["clearance"]), axis=-1) < 0
-            ci = wilson_interval(int(success.sum()), len(seeds))
+            r, success, collided, ci, seconds = solve_and_score(problem, table[name], seeds)
             print(
                 f"{layout:11s} {name:13s} success {100 * success.mean():3.0f} % [{100 * ci[0]:.0f}-"
                 f"{100 * ci[1]:.0f}]  collided {100 * collided.mean():3.0f} %  feasible "
                 f"{100 * np.mean(r.feasible):3.0f} %  cost {np.mean(r.cost):6.1f}  final distance "
-                f"{np.mean(r.extras['final_distance']):.3f} m  ({time.perf_counter() - t0:.0f} s)",
+                f"{np.mean(r.extras['final_distance']):.3f} m  ({seconds:.0f} s)",
                 flush=True,
             )
 
