@@ -140,14 +140,10 @@ def clearance_min(sens: jnp.ndarray, geo, window, simulated=None, capacity: floa
         if simulated is not None:
             g = jnp.where(simulated[..., None], g, jnp.inf)
         return jnp.min(g, axis=-2)
-    coords = jnp.moveaxis(sens, -1, 0).reshape(sens.shape[-1], -1)
-    count = coords.shape[1]
+    reading = task.readings(sens, geo)
+    count = math.prod(sens.shape[:-1])
     win_centre, win_half = np.asarray(window[0])[None], np.asarray(window[1])[None]
     sim = None if simulated is None else jnp.broadcast_to(simulated, (*lead, steps)).reshape(-1)
-
-    def reading(name: str) -> list:
-        start, size = geo.slices[name]
-        return [coords[start + i] for i in range(size)]
 
     hull = geometry.box_box_distance_soa(
         reading("hull_pos"),

@@ -109,6 +109,21 @@ def sensor(sens: jnp.ndarray, geo: TaskGeometry, name: str) -> jnp.ndarray:
     return sens[..., start : start + size]
 
 
+def readings(sens: jnp.ndarray, geo: TaskGeometry, xp=jnp):
+    """``reading(name)``: the sensor ``name``'s components of every state, each a flat array.
+
+    ``sens`` (..., ns) becomes one flat array per sensordata entry (XLA vectorises elementwise
+    code on them well); ``reading(name)`` returns the ``dim`` arrays of that sensor.
+    """
+    coords = xp.moveaxis(sens, -1, 0).reshape(sens.shape[-1], -1)
+
+    def reading(name: str) -> list:
+        start, size = geo.slices[name]
+        return [coords[start + i] for i in range(size)]
+
+    return reading
+
+
 def clearance(sens: jnp.ndarray, geo: TaskGeometry, xp=jnp) -> jnp.ndarray:
     """Signed distances per state and robot part, (..., T, 4): hull, housing, upper arm, forearm.
 
@@ -120,13 +135,7 @@ def clearance(sens: jnp.ndarray, geo: TaskGeometry, xp=jnp) -> jnp.ndarray:
     ``numpy`` for a host computation on NumPy arrays, which gives the same values to float
     rounding (the same operations in the same order, evaluated by NumPy instead of XLA).
     """
-    # One flat array per reading: XLA vectorises elementwise code on them well.
-    coords = xp.moveaxis(sens, -1, 0).reshape(sens.shape[-1], -1)
-
-    def reading(name: str) -> list:
-        start, size = geo.slices[name]
-        return [coords[start + i] for i in range(size)]
-
+    reading = readings(sens, geo, xp)
     hull = geometry.box_box_distance_soa(
         reading("hull_pos"),
         geometry.quat_to_mat_soa(*reading("hull_quat")),
