@@ -145,13 +145,7 @@ def clearance_min(sens: jnp.ndarray, geo, window, simulated=None, capacity: floa
     win_centre, win_half = np.asarray(window[0])[None], np.asarray(window[1])[None]
     sim = None if simulated is None else jnp.broadcast_to(simulated, (*lead, steps)).reshape(-1)
 
-    hull = geometry.box_box_distance_soa(
-        reading("hull_pos"),
-        geometry.quat_to_mat_soa(*reading("hull_quat")),
-        geo.hull_half,
-        geo.shell_centre,
-        geo.shell_half,
-    )
+    hull = task.hull_clearance(reading, geo)
     dist, flags, inputs = [], [], [[] for _ in range(8)]
     for i, c in enumerate(task.CAPSULES):
         cen, ax = reading(f"{c}_pos"), reading(f"{c}_axis")

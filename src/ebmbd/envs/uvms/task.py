@@ -124,6 +124,19 @@ def readings(sens: jnp.ndarray, geo: TaskGeometry, xp=jnp):
     return reading
 
 
+def hull_clearance(reading, geo: TaskGeometry, xp=jnp):
+    """The hull's distance to the box's convex outer shell, one flat array over the states;
+    ``reading`` is :func:`readings` of the sensordata."""
+    return geometry.box_box_distance_soa(
+        reading("hull_pos"),
+        geometry.quat_to_mat_soa(*reading("hull_quat")),
+        geo.hull_half,
+        geo.shell_centre,
+        geo.shell_half,
+        xp,
+    )
+
+
 def clearance(sens: jnp.ndarray, geo: TaskGeometry, xp=jnp) -> jnp.ndarray:
     """Signed distances per state and robot part, (..., T, 4): hull, housing, upper arm, forearm.
 
@@ -136,14 +149,7 @@ def clearance(sens: jnp.ndarray, geo: TaskGeometry, xp=jnp) -> jnp.ndarray:
     rounding (the same operations in the same order, evaluated by NumPy instead of XLA).
     """
     reading = readings(sens, geo, xp)
-    hull = geometry.box_box_distance_soa(
-        reading("hull_pos"),
-        geometry.quat_to_mat_soa(*reading("hull_quat")),
-        geo.hull_half,
-        geo.shell_centre,
-        geo.shell_half,
-        xp,
-    )
+    hull = hull_clearance(reading, geo, xp)
     caps = [
         geometry.capsule_boxes_distance(
             reading(f"{c}_pos"),
