@@ -150,6 +150,24 @@ def test_keep_better_keeps_a_cheaper_executed_plan():
     assert runs[True].min_clearance >= 0
 
 
+def test_keep_feasible_keeps_the_executed_plan_while_it_stays_feasible():
+    """Without a disturbance the first plan stays feasible from every measurement, so with
+    ``keep_feasible`` no replan replaces it: the episode is the first plan executed blind."""
+    sc = moving2d.scene(0, num_moving=2)
+    task = moving2d.Task(sc, horizon=HORIZON)
+    first = ebmbd.EBMBD(num_samples=128, num_steps=60, temperature=0.01)
+    replans = ebmbd.EBMBD(num_samples=32, num_steps=20, temperature=0.01)
+    kw = dict(replan_every=4, warm_steps=4, initial_method=first)
+    kept = Controller(task, replans, keep_feasible=True, **kw).run(moving2d.Plant(sc), 24, seed=0)
+    blind = Controller(task, replans, open_loop=True, **kw).run(moving2d.Plant(sc), 24, seed=0)
+    assert kept.replans == 5
+    statuses = [t.status for t in kept.ticks if t.t > 0 and t.t % 4 == 0]
+    assert set(statuses) <= {"kept", "backup"} and "kept" in statuses  # backup: the replan was infeasible
+    np.testing.assert_allclose(kept.states, blind.states)
+    adopted = Controller(task, replans, **kw).run(moving2d.Plant(sc), 24, seed=0)
+    assert "plan" in [t.status for t in adopted.ticks]  # without it, feasible replans are adopted
+
+
 def test_restoration_penalises_every_violating_entry_and_keeps_every_sample_alive():
     sc = moving2d.scene(0, num_moving=2)
     problem = moving2d.Task(sc, horizon=6, margin=0.1, margin_ramp=2).problem(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from ebmbd.envs import uvms
 from ebmbd.envs.uvms import closed_loop
@@ -107,3 +108,42 @@ def test_after_a_hold_the_first_plan_is_made_in_the_estimated_current():
     assert np.linalg.norm(wind - plant.current) < 0.5 * np.linalg.norm(plant.current), (wind, plant.current)
     s0 = np.asarray(seen["params"]["state0"])
     assert np.linalg.norm(s0[1:4] - ep.states[hold, :3]) < 0.01  # from the measured state (2 mm noise)
+
+
+def test_tracking_keeps_the_executed_state_near_the_plan_in_a_current():
+    """The first plan (no replans), executed in a 0.2 m/s current with thrust errors: through the
+    task's tracking law the vehicle stays nearer the plan's states (the plan run on a plant that
+    is the model) than executed blind. Noise-free measurements, so every run plans the same."""
+    import ebmbd
+    from ebmbd.mpc import Controller
+
+    steps = 30
+    task = closed_loop.Task(horizon=steps, nthread=1)
+    method = ebmbd.EBMBD(num_samples=16, num_steps=4)
+
+    def run(track: bool, current: float, gain_error: float):
+        plant = closed_loop.Plant(
+            current=current, gain_error=gain_error, qpos_noise=0.0, qvel_noise=0.0, seed=3
+        )
+        ctl = Controller(task, method, replan_every=10 * steps, shield=False, track=track)
+        ep = ctl.run(plant, steps, seed=0)
+        assert ep.tracked == track and ep.replans == 0
+        return ep.states[:, :3]
+
+    nominal = run(False, 0.0, 0.0)
+    blind = np.linalg.norm(run(False, 0.2, 0.1) - nominal, axis=1).max()
+    tracked = np.linalg.norm(run(True, 0.2, 0.1) - nominal, axis=1).max()
+    assert blind > 0.01
+    assert tracked < 0.5 * blind
+
+
+def test_track_needs_a_task_with_a_feedback_law():
+    import ebmbd
+    from ebmbd.envs import moving2d
+    from ebmbd.mpc import Controller
+
+    task = moving2d.Task(moving2d.scene(0), horizon=5)
+    with pytest.raises(TypeError, match="feedback"):
+        Controller(task, ebmbd.EBMBD(num_samples=8, num_steps=4), track=True)
+    with pytest.raises(ValueError, match="track must be True or False"):
+        Controller(task, ebmbd.EBMBD(num_samples=8, num_steps=4), track=1)

@@ -10,7 +10,8 @@ state) and a method, and replans every ``replan_every`` control steps:
   ``task.action(decision_row)`` maps one row y_t of a plan to the physical action u_t.
   Optional: ``task.reset()``, called when an episode starts, and ``task.observe(action)``,
   called with every action applied, for a task that estimates a disturbance from what it
-  measures (the UVMS task's current).
+  measures (the UVMS task's current); ``task.feedback(params, plan)`` and
+  ``task.check_feedback(params, law, row)`` for ``track=True``.
 * **Warm start.** The plan being executed is shifted by the steps elapsed since it
   was made (the tail padded by repeating its last row, or with zeros). The reverse
   process then starts from a partial noise level instead of pure noise: it runs
@@ -48,6 +49,16 @@ state) and a method, and replans every ``replan_every`` control steps:
   the model in the estimated disturbance. The first plan's solve is untimed, as at
   rest: the plant waits for it (a real vehicle would keep station meanwhile). The
   hold counts against the episode's ``steps``.
+* **Tracking.** With ``track=True`` every plan the controller executes comes with an
+  ancillary feedback law from the task (``task.feedback(params, plan)``, for the UVMS a
+  time-varying LQR along the plan's nominal states, :mod:`ebmbd.tracking`), made from the
+  same measurement and model as the plan, so that the executed state stays near the
+  states the model found feasible between replans: at every control step the plant is
+  measured and the action is the law's, ``feedback.action(row, measurement)``, instead of
+  the plan's row. Computing the law counts as part of the replan's wall time. The shield
+  then checks the executed plan's remainder as the plant will run it, through its law
+  (``task.check_feedback(params, law, row)``: its model cost and margin from the
+  measurement), and a kept backup runs on through the same law.
 * **Tick log.** One :class:`Tick` per control step: state, action, min clearance of
   the plant, barrier offset c at the replan's first step, solve time, whether the
   backup was used, status.
@@ -356,6 +367,7 @@ class Episode:
     first_pick: int = 0  # which of them is the first plan
     hold_steps: int = 0  # control steps of the hold before the first plan (in ``ticks``)
     hold_wall_s: float = 0.0  # wall time of the hold's steps and measurements (not in ``loop_wall_s``)
+    tracked: bool = False  # the plans ran through the task's feedback law (``track``)
 
     @property
     def min_clearance(self) -> float:
@@ -407,6 +419,9 @@ class Controller:
             it also costs less from the measured state than the executed plan's remainder
             (the backup, rechecked: status ``kept`` when the backup stays); False adopts
             every feasible new plan.
+        keep_feasible: with the shield, the executed plan stays as long as its recheck from the
+            measurement is feasible (status ``kept``); a new plan replaces it only when it is
+            not. Replans still run at every ``replan_every``, so a feasible plan is at hand.
         recovery_steps: reverse steps of the solves made inside the loop other than warm
             replans: a cold replan while no feasible plan is held, and the restoration's
             solve from noise. None: the method's S (a full cold solve). k < S runs k steps
@@ -428,6 +443,9 @@ class Controller:
             docstring); the first plan is then made at step N from the measured state.
             They count against the episode's steps; the real-time factor covers the
             steps after the first plan.
+        track: execute every plan through the task's feedback law (see *Tracking* in the
+            module docstring); needs ``task.feedback``. False: the plan's rows, open loop
+            between replans.
 
     Compiled pieces are cached per ``task.cache_key`` (or the task's id when it has
     none): tasks with equal keys must build problems of the same structure, differing
@@ -448,9 +466,11 @@ class Controller:
     restore: bool = True
     recovery_steps: int | None = None
     keep_better: bool = False
+    keep_feasible: bool = False
     first_restarts: int = 1
     restore_from: Literal["noise", "both"] = "noise"
     hold_steps: int = 0
+    track: bool = False
 
     def __post_init__(self):
         if not isinstance(self.method, Method):
@@ -498,6 +518,15 @@ class Controller:
             raise ValueError(f"restore_from must be 'noise' or 'both', got {self.restore_from!r}")
         if self.pad not in ("zeros", "repeat"):
             raise ValueError(f"pad must be 'zeros' or 'repeat', got {self.pad!r}")
+        for nm in ("track", "keep_better", "keep_feasible"):
+            if not isinstance(getattr(self, nm), bool):
+                raise ValueError(f"{nm} must be True or False, got {getattr(self, nm)!r}")
+        hooks = ("feedback", "check_feedback")
+        if self.track and not all(callable(getattr(self.task, h, None)) for h in hooks):
+            raise TypeError(
+                "track=True needs a task with feedback(params, plan) and check_feedback(params, law, row) "
+                f"methods; {type(self.task).__name__} lacks them (track=False executes the plans' rows)"
+            )
 
     # -- compiled pieces ------------------------------------------------------
     def _problem(self, params):
@@ -721,22 +750,36 @@ class Controller:
             if float(rest["margin"]) > margin:
                 plan, margin = rest["decision"].astype(np.float32), float(rest["margin"])
         offset_c = first.get("offset0", 0.0)
+        tracking = self.track and not self.open_loop
+        feedback = self.task.feedback(params, plan) if tracking else None  # made at rest, untimed
+        law_start = 0  # the law's row of ``plan``'s first row (a kept backup runs on through its law)
+
+        def check_backup(params, shifted):
+            """The executed plan's remainder from the measured state: its model cost and margin.
+            With tracking, executed through its law in the model (what the plant will be given)."""
+            if feedback is None:
+                return self._solve("check", params, shifted, base_key)
+            t0 = time.perf_counter()
+            cost, margin = self.task.check_feedback(params, feedback, law_start + index)
+            return {"cost": cost, "margin": margin}, time.perf_counter() - t0
+
         index = 0  # row of ``plan`` applied next
         backup_used = False
-        pending = None  # (plan, activate_at, row, margin, backup_used, offset) in the real-time loop
+        pending = None  # the real-time loop: (plan, activate_at, row, margin, backup_used, offset, feedback)
         replans = backups = unsafe = evaluations = cold_replans = 0
         replan_wall = 0.0
         replan_kind = "warm" if self.warm_steps else "cold"
         dt = float(plant.dt)
         t_loop = time.perf_counter()
         for t in range(hold, steps):
-            status, solve_s = "follow", 0.0
+            status, solve_s, measurement = "follow", 0.0, None
             if pending is not None and t >= pending[1]:
-                plan, _, index, margin, backup_used, offset_c = pending
+                plan, _, index, margin, backup_used, offset_c, (feedback, law_start) = pending
                 pending = None
             since = t - hold  # steps since the first plan
             if not self.open_loop and since > 0 and since % self.replan_every == 0 and pending is None:
-                params = self.task.params(plant.measure(), t)
+                measurement = plant.measure()
+                params = self.task.params(measurement, t)
                 shifted = shift_plan(plan, index, "zeros")  # the backup: the rest of the plan, then hold
                 guess = shift_plan(plan, index, self.pad)  # the warm start
                 # warm only from a plan that was feasible; otherwise a cold solve (recovery)
@@ -750,7 +793,7 @@ class Controller:
                 new_off = new.get("offset0", 0.0)
                 use_backup = False
                 if self.shield and not (bool(new["feasible"]) and new_margin >= 0):
-                    chk, chk_s = self._solve("check", params, shifted, base_key)
+                    chk, chk_s = check_backup(params, shifted)
                     solve_s += chk_s
                     replan_wall += chk_s
                     old_margin = float(chk["margin"])
@@ -775,22 +818,43 @@ class Controller:
                     unsafe += int(new_margin < 0)
                 else:
                     status = "plan"
-                    if self.shield and self.keep_better:  # the executed plan's remainder, if cheaper
-                        chk, chk_s = self._solve("check", params, shifted, base_key)
+                    if self.shield and (
+                        self.keep_better or self.keep_feasible
+                    ):  # the executed plan's remainder
+                        chk, chk_s = check_backup(params, shifted)
                         solve_s += chk_s
                         replan_wall += chk_s
-                        if float(chk["margin"]) >= 0 and float(chk["cost"]) < float(new["cost"]):
+                        cheaper = float(chk["cost"]) < float(new["cost"])
+                        if float(chk["margin"]) >= 0 and (self.keep_feasible or cheaper):
                             new_plan, new_margin, use_backup = shifted, float(chk["margin"]), True
                             status = "kept"
+                new_feedback, new_law_start = None, 0
+                if tracking and use_backup:  # the backup runs on through its own law
+                    new_feedback, new_law_start = feedback, law_start + index
+                elif tracking:
+                    t0 = time.perf_counter()
+                    new_feedback = self.task.feedback(params, new_plan)
+                    law_s = time.perf_counter() - t0
+                    solve_s += law_s
+                    replan_wall += law_s
                 delay = math.ceil(solve_s / dt) if self.realtime else 0
                 if delay == 0:
                     plan, index, margin, backup_used, offset_c = new_plan, 0, new_margin, use_backup, new_off
+                    feedback, law_start = new_feedback, new_law_start
                 else:
                     # the new plan was made for the state at t; apply it from row ``delay`` at t + delay
-                    pending = (new_plan, t + delay, min(delay, shape[0]), new_margin, use_backup, new_off)
-            row = plan[index] if index < shape[0] else np.zeros(shape[1:], np.float32)
-            index += 1
-            action = np.asarray(self.task.action(row), np.float64)
+                    row0 = min(delay, shape[0])
+                    law = (new_feedback, new_law_start)
+                    pending = (new_plan, t + delay, row0, new_margin, use_backup, new_off, law)
+            if feedback is not None:
+                if measurement is None:  # a replan's tick reuses its measurement
+                    measurement = plant.measure()
+                action = np.asarray(feedback.action(law_start + index, measurement), np.float64)
+                index += 1
+            else:
+                row = plan[index] if index < shape[0] else np.zeros(shape[1:], np.float32)
+                index += 1
+                action = np.asarray(self.task.action(row), np.float64)
             execute(t, action, status, offset_c, solve_s, backup_used, margin)
         loop_wall = time.perf_counter() - t_loop
         states.append(np.asarray(plant.state(), np.float64))
@@ -815,6 +879,7 @@ class Controller:
             first_pick=pick,
             hold_steps=hold,
             hold_wall_s=hold_wall,
+            tracked=tracking,
         )
 
 

@@ -99,6 +99,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="steps of the hold (zero action, measuring) before the first plan, in the episode (default 0)",
     )
+    p.add_argument(
+        "--track",
+        type=int,
+        default=None,
+        help="uvms: 1 executes every closed-loop plan through a tracking law (time-varying LQR)",
+    )
+    p.add_argument(
+        "--keep-feasible",
+        type=int,
+        default=None,
+        help="1: the shield keeps the executed plan while it stays feasible (default 0)",
+    )
+    p.add_argument(
+        "--check-margin",
+        type=float,
+        default=None,
+        help="uvms, with --track 1: tightening of the tracked backup's check (default --margin)",
+    )
     p.add_argument("--realtime", action="store_true", help="delay plans by their wall time")
 
 
@@ -120,6 +138,9 @@ DEFAULTS = {
         estimate_current=1,
         keep_better=1,
         hold_steps=0,
+        track=0,
+        keep_feasible=0,
+        check_margin=None,  # None: --margin
     ),
     "2d": dict(
         replan_every=2,
@@ -136,6 +157,8 @@ DEFAULTS = {
         first_restarts=1,
         restore_warm=0,
         hold_steps=0,
+        track=0,
+        keep_feasible=0,
     ),
 }
 # the tightening δ_j = δ min(1, j / ramp) must exceed the drift that can accumulate
@@ -163,6 +186,14 @@ def settings(args) -> dict:
         raise ValueError(
             f"--hold-steps must be an integer in [0, --episode-steps = {cfg['episode_steps']}), got {hold!r}"
         )
+    for k in ("track", "keep_feasible"):
+        if cfg[k] not in (0, 1) or isinstance(cfg[k], bool):
+            raise ValueError(f"--{k.replace('_', '-')} must be 0 or 1, got {cfg[k]!r}")
+    if cfg.get("check_margin") is not None and not 0 <= cfg["check_margin"] <= cfg["margin"]:
+        bound = cfg["margin"]
+        raise ValueError(f"--check-margin must be in [0, --margin = {bound}], got {cfg['check_margin']}")
+    if cfg["track"] and args.task != "uvms":
+        raise ValueError("--track 1 needs a task with a tracking law: only --task uvms has one")
     if cfg["warm_steps"] > cfg["steps"]:
         raise ValueError(f"--warm-steps ({cfg['warm_steps']}) must be <= --steps ({cfg['steps']})")
     if cfg["recovery_steps"] > cfg["steps"]:
@@ -222,7 +253,8 @@ def make_task(cfg: dict, seed: int):
     if cfg["task"] == "uvms":
         from ebmbd.envs.uvms import closed_loop
 
-        task = _uvms_task(cfg["horizon"], cfg["margin"], ramp, bool(cfg["estimate_current"]))
+        estimate = bool(cfg["estimate_current"])
+        task = _uvms_task(cfg["horizon"], cfg["margin"], ramp, estimate, cfg.get("check_margin"))
         plant = closed_loop.Plant(current=cfg["current"], gain_error=cfg["gain_error"], seed=seed)
         return task, plant
     from ebmbd.envs import moving2d
@@ -237,14 +269,18 @@ def make_task(cfg: dict, seed: int):
 _UVMS_TASKS: dict = {}
 
 
-def _uvms_task(horizon, margin, ramp, estimate):
+def _uvms_task(horizon, margin, ramp, estimate, check_margin=None):
     """One UVMS task per configuration and process (its rollout pool is reused by every episode)."""
     from ebmbd.envs.uvms import closed_loop
 
-    key = (horizon, margin, ramp, estimate)
+    key = (horizon, margin, ramp, estimate, check_margin)
     if key not in _UVMS_TASKS:
         _UVMS_TASKS[key] = closed_loop.Task(
-            horizon=horizon, margin=margin, margin_ramp=ramp, estimate_current=estimate
+            horizon=horizon,
+            margin=margin,
+            margin_ramp=ramp,
+            estimate_current=estimate,
+            check_margin=check_margin,
         )
     return _UVMS_TASKS[key]
 
@@ -260,9 +296,11 @@ def controller(cfg: dict, name: str, task):
         initial_method=None if first == method else first,
         recovery_steps=cfg["recovery_steps"],
         keep_better=bool(cfg.get("keep_better", 0)),
+        keep_feasible=bool(cfg.get("keep_feasible", 0)),
         first_restarts=cfg.get("first_restarts", 1),
         restore_from="both" if cfg.get("restore_warm", 0) else "noise",
         hold_steps=cfg.get("hold_steps", 0),
+        track=bool(cfg.get("track", 0)) and name != "open-loop",
         replan_every=cfg["replan_every"],
         warm_steps=cfg["warm_steps"],
         warm_from=cfg.get("warm_from", 0.5),
@@ -316,6 +354,7 @@ def episode(cfg: dict, name: str, seed: int, progress=None) -> tuple[dict, dict,
         "first_candidates": [list(c) for c in ep.first_candidates],
         "first_pick": ep.first_pick,
         "hold_steps": ep.hold_steps,
+        "tracked": ep.tracked,
         "ticks": ticks,
     }
     timing = {
@@ -486,7 +525,7 @@ def add_episode_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gain-error", type=float, default=0.1, help="UVMS: thruster gain error (default 0.1)")
     p.add_argument("--drift", type=float, default=0.02, help="2D: drift per step (default 0.02)")
     for k in DEFAULTS["uvms"]:
-        kind = float if k in ("margin", "warm_from") else int
+        kind = float if k in ("margin", "warm_from", "check_margin") else int
         p.add_argument("--" + k.replace("_", "-"), type=kind, default=None)
     p.add_argument("--realtime", action="store_true", help="delay each plan by its wall time")
     p.add_argument("--video", help="UVMS: write a GIF (or .mp4) of the executed episode here")

@@ -36,6 +36,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
+from ebmbd import tracking
 from ebmbd.envs import uvms
 from ebmbd.envs.uvms import task as uvms_task
 from ebmbd.problems import Evaluation
@@ -157,6 +158,13 @@ class Task:
         estimate_current: estimate the current from the measurements (:class:`CurrentEstimate`)
             and plan in it; False: plan in still water.
         estimate_window: control steps of measurements the estimate fits.
+        track_position, track_velocity, track_control: the diagonal weights of the
+            tracking law's LQR cost (:meth:`feedback`): every position coordinate (m, rad) and
+            every velocity (m/s, rad/s) of the deviation, and every actuator's action (N for
+            a thruster, rad/s for an arm joint).
+        check_margin: the tightening δ' <= δ (same ramp) with which :meth:`check_feedback` checks a
+            plan executed through its tracking law; None: δ. Plans keep δ for the model, the
+            tracked execution of a plan δ' (tube MPC tightens the nominal by the tube).
     """
 
     horizon: int = 100
@@ -165,6 +173,10 @@ class Task:
     nthread: int | None = None
     estimate_current: bool = False
     estimate_window: int = 30
+    track_position: float = 1000.0
+    track_velocity: float = 1.0
+    track_control: float = 1e-4
+    check_margin: float | None = None
     base: uvms.UVMSProblem = field(init=False)
     rollout: StateRollout = field(init=False)
     scorer: object = field(init=False)
@@ -178,7 +190,23 @@ class Task:
             raise ValueError(f"margin_ramp must be a positive integer, got {self.margin_ramp!r}")
         self.base = uvms.problem(horizon=self.horizon, nthread=1)
         self.rollout = StateRollout(self.base.info["model"], self.nthread)
-        base, margin, ramp = self.base, float(self.margin), int(self.margin_ramp)
+        for nm in ("track_position", "track_velocity", "track_control"):
+            v = getattr(self, nm)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{nm} must be a finite number > 0, got {v!r}")
+        self._track_model = copy.copy(self.base.info["model"])  # its ``opt.wind`` is set per plan
+        check = self.margin if self.check_margin is None else self.check_margin
+        if not (np.isfinite(check) and 0 <= check <= self.margin):
+            raise ValueError(
+                f"check_margin must be a number in [0, margin = {self.margin}] (metres), got {check!r}"
+            )
+        self.scorer = self._scorer(float(self.margin))
+        self._check_scorer = self.scorer if check == self.margin else self._scorer(float(check))
+        if self.estimate_current:
+            self.estimate = CurrentEstimate(self.rollout, window=self.estimate_window)
+
+    def _scorer(self, margin: float):
+        base, ramp = self.base, int(self.margin_ramp)
 
         def score(sens, u):
             """J (N,) and the tightened per-part minima of g (N, 4) of rollouts ``sens`` (N, H+1, ns)."""
@@ -189,9 +217,7 @@ class Task:
                 clear = clear - (margin * jnp.minimum(1.0, j / ramp))[:, None]
             return cost, jnp.min(clear, axis=-2)
 
-        self.scorer = jax.jit(score)
-        if self.estimate_current:
-            self.estimate = CurrentEstimate(self.rollout, window=self.estimate_window)
+        return jax.jit(score)
 
     @property
     def decision_shape(self):
@@ -202,7 +228,7 @@ class Task:
 
     @property
     def cache_key(self):
-        return ("uvms", self.horizon, self.margin, self.margin_ramp, id(self.rollout))
+        return ("uvms", self.horizon, self.margin, self.margin_ramp, self.check_margin, id(self.rollout))
 
     def reset(self) -> None:
         """Forget the measurements and actions of an earlier episode (the controller calls it)."""
@@ -226,6 +252,42 @@ class Task:
     def action(self, row) -> np.ndarray:
         b = self.base
         return np.clip(np.asarray(row, np.float64) / b.action_scale, b.ctrl_low, b.ctrl_high)
+
+    def feedback(self, params, plan) -> tracking.Tracking:
+        """The tracking law of ``plan`` (H, 11) from ``params`` (the measured state and the current
+        the plan was made in): time-varying LQR along its nominal states (:func:`ebmbd.tracking.tvlqr`)."""
+        m = self._track_model
+        wind = params.get("wind")
+        m.opt.wind[:] = 0.0 if wind is None else np.asarray(wind, np.float64)
+        actions = np.stack([self.action(r) for r in np.asarray(plan)])
+        nv = m.nv
+        weights = np.r_[np.full(nv, self.track_position), np.full(nv, self.track_velocity)]
+        state = np.asarray(params["state0"], np.float64)
+        return tracking.tvlqr(m, state, actions, weights, np.full(m.nu, self.track_control))
+
+    def check_feedback(self, params, law: tracking.Tracking, row: int) -> tuple[float, float]:
+        """J and the margin (g's minimum, tightened by ``check_margin``) of H steps of ``law`` from
+        its row ``row``, executed in the model from ``params``' state and current: what the shield
+        reads of a backup that runs on through its tracking law. Rows past the law's plan hold, as
+        the plant's would."""
+        m = self._track_model
+        wind = params.get("wind")
+        m.opt.wind[:] = 0.0 if wind is None else np.asarray(wind, np.float64)
+        d = mujoco.MjData(m)
+        mujoco.mj_setState(m, d, np.asarray(params["state0"], np.float64), _SPEC)
+        mujoco.mj_forward(m, d)
+        sens, actions = [], []
+        for k in range(self.horizon):
+            u = law.action(row + k, (d.qpos.copy(), d.qvel.copy()))
+            d.ctrl[:] = u
+            mujoco.mj_step(m, d)  # its sensors are those of the state before the step
+            sens.append(d.sensordata.copy())
+            actions.append(u)
+        mujoco.mj_forward(m, d)
+        sens.append(d.sensordata.copy())
+        f32 = np.float32
+        cost, cons = self._check_scorer(np.asarray(sens, f32)[None], np.asarray(actions, f32)[None])
+        return float(np.asarray(cost)[0]), float(np.min(np.asarray(cons)[0]))
 
 
 class CurrentEstimate:
