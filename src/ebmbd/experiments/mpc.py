@@ -76,7 +76,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--first-restarts",
         type=int,
         default=None,
-        help="cold solves of the first plan; the feasible one of lowest cost is kept (default 1)",
+        help="cold solves of the first plan; the feasible one of lowest cost is kept (uvms 8, 2d 1)",
     )
     p.add_argument(
         "--restore-warm",
@@ -103,7 +103,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--track",
         type=int,
         default=None,
-        help="uvms: 1 executes every closed-loop plan through a tracking law (time-varying LQR)",
+        help="uvms: 1 (default) executes every closed-loop plan through a tracking law (time-varying LQR)",
     )
     p.add_argument(
         "--keep-feasible",
@@ -115,7 +115,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--check-margin",
         type=float,
         default=None,
-        help="uvms, with --track 1: tightening of the tracked backup's check (default --margin)",
+        help="uvms, with --track 1: tightening of the tracked backup's check in m (default --margin / 2)",
     )
     p.add_argument("--realtime", action="store_true", help="delay plans by their wall time")
 
@@ -133,14 +133,14 @@ DEFAULTS = {
         recovery_steps=3,
         first_samples=128,
         first_steps=60,
-        first_restarts=1,
+        first_restarts=8,
         restore_warm=0,
         estimate_current=1,
         keep_better=1,
         hold_steps=0,
-        track=0,
+        track=1,
         keep_feasible=0,
-        check_margin=None,  # None: --margin
+        check_margin=None,  # None: half of --margin
     ),
     "2d": dict(
         replan_every=2,
@@ -189,6 +189,8 @@ def settings(args) -> dict:
     for k in ("track", "keep_feasible"):
         if cfg[k] not in (0, 1) or isinstance(cfg[k], bool):
             raise ValueError(f"--{k.replace('_', '-')} must be 0 or 1, got {cfg[k]!r}")
+    if args.task == "uvms" and cfg["check_margin"] is None:
+        cfg["check_margin"] = cfg["margin"] / 2
     if cfg.get("check_margin") is not None and not 0 <= cfg["check_margin"] <= cfg["margin"]:
         bound = cfg["margin"]
         raise ValueError(f"--check-margin must be in [0, --margin = {bound}], got {cfg['check_margin']}")
