@@ -444,8 +444,8 @@ class Controller:
             They count against the episode's steps; the real-time factor covers the
             steps after the first plan.
         track: execute every plan through the task's feedback law (see *Tracking* in the
-            module docstring); needs ``task.feedback``. False: the plan's rows, open loop
-            between replans.
+            module docstring); needs ``task.feedback`` and ``task.check_feedback``. False:
+            the plan's rows, open loop between replans.
 
     Compiled pieces are cached per ``task.cache_key`` (or the task's id when it has
     none): tasks with equal keys must build problems of the same structure, differing
@@ -818,9 +818,8 @@ class Controller:
                     unsafe += int(new_margin < 0)
                 else:
                     status = "plan"
-                    if self.shield and (
-                        self.keep_better or self.keep_feasible
-                    ):  # the executed plan's remainder
+                    keep_rule = self.keep_better or self.keep_feasible
+                    if self.shield and keep_rule:  # the executed plan's remainder may stay
                         chk, chk_s = check_backup(params, shifted)
                         solve_s += chk_s
                         replan_wall += chk_s
