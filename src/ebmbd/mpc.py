@@ -765,7 +765,7 @@ class Controller:
 
         index = 0  # row of ``plan`` applied next
         backup_used = False
-        pending = None  # the real-time loop: (plan, activate_at, row, margin, backup_used, offset, feedback)
+        pending = None  # real time: (plan, activate_at, row, margin, backup_used, offset, (law, law_start))
         replans = backups = unsafe = evaluations = cold_replans = 0
         replan_wall = 0.0
         replan_kind = "warm" if self.warm_steps else "cold"
@@ -849,11 +849,10 @@ class Controller:
                 if measurement is None:  # a replan's tick reuses its measurement
                     measurement = plant.measure()
                 action = np.asarray(feedback.action(law_start + index, measurement), np.float64)
-                index += 1
             else:
                 row = plan[index] if index < shape[0] else np.zeros(shape[1:], np.float32)
-                index += 1
                 action = np.asarray(self.task.action(row), np.float64)
+            index += 1
             execute(t, action, status, offset_c, solve_s, backup_used, margin)
         loop_wall = time.perf_counter() - t_loop
         states.append(np.asarray(plant.state(), np.float64))

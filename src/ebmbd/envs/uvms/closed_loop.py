@@ -44,6 +44,11 @@ from ebmbd.problems import Evaluation
 _SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
 
+def _set_current(model: mujoco.MjModel, wind) -> None:
+    """The medium's velocity ``wind`` (3,) m/s in ``model``'s fluid model; None: still water."""
+    model.opt.wind[:] = 0.0 if wind is None else np.asarray(wind, np.float64)
+
+
 def _close(pool) -> None:
     with contextlib.suppress(Exception):
         pool.close()
@@ -84,7 +89,7 @@ class StateRollout:
         state = np.empty((b, h + 1, self.state_size))
         sens = np.empty((b, h + 1, m.nsensordata))
         with self._lock:
-            m.opt.wind[:] = 0.0 if wind is None else np.asarray(wind, np.float64)
+            _set_current(m, wind)
             self._pool.rollout(
                 m,
                 self._datas,
@@ -257,8 +262,7 @@ class Task:
         """The tracking law of ``plan`` (H, 11) from ``params`` (the measured state and the current
         the plan was made in): time-varying LQR along its nominal states (:func:`ebmbd.tracking.tvlqr`)."""
         m = self._track_model
-        wind = params.get("wind")
-        m.opt.wind[:] = 0.0 if wind is None else np.asarray(wind, np.float64)
+        _set_current(m, params.get("wind"))
         actions = np.stack([self.action(r) for r in np.asarray(plan)])
         nv = m.nv
         weights = np.r_[np.full(nv, self.track_position), np.full(nv, self.track_velocity)]
@@ -271,8 +275,7 @@ class Task:
         reads of a backup that runs on through its tracking law. Rows past the law's plan hold, as
         the plant's would."""
         m = self._track_model
-        wind = params.get("wind")
-        m.opt.wind[:] = 0.0 if wind is None else np.asarray(wind, np.float64)
+        _set_current(m, params.get("wind"))
         d = mujoco.MjData(m)
         mujoco.mj_setState(m, d, np.asarray(params["state0"], np.float64), _SPEC)
         mujoco.mj_forward(m, d)
