@@ -76,7 +76,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--first-restarts",
         type=int,
         default=None,
-        help="cold solves of the first plan; the feasible one of lowest cost is kept (uvms 8, 2d 1)",
+        help="cold solves of the first plan; the feasible one of lowest cost is kept (uvms 16, 2d 1)",
     )
     p.add_argument(
         "--restore-warm",
@@ -133,7 +133,7 @@ DEFAULTS = {
         recovery_steps=3,
         first_samples=128,
         first_steps=60,
-        first_restarts=8,
+        first_restarts=16,
         restore_warm=0,
         estimate_current=1,
         keep_better=1,
