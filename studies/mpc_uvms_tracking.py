@@ -32,7 +32,8 @@ from ebmbd.experiments import mpc as exp
 
 
 def first_plan(cfg: dict, seed: int, restarts: int):
-    """(task, params, plan): the controller's first plan of ``seed`` and the measurement it was made from."""
+    """(task, params, plan, J): the controller's first plan of ``seed``, its cost J and the
+    measurement it was made from."""
     task, plant = exp.make_task(cfg, seed)
     ctl = exp.controller(cfg, "eb-mbd", task)
     ctl.compile((plant.data.qpos.copy(), plant.data.qvel.copy()))
