@@ -1,0 +1,140 @@
+"""The paper's offset law in the samples' own units: an AdaptiveBarrier variant probed on UVMS.
+
+On the UVMS task the default ``ebmbd.EBMBD`` succeeds less often than Table II's fixed schedule:
+on most seeds at least 90 % of the first samples clear the box, so ``AdaptiveBarrier``
+calibrates c_max = 0 and the barrier is hard from the first step (``docs/suite.md``). Traced
+step by step (``--trace``), Table II's schedule c = 0.1 (1 - p^0.3) m holds most samples
+infeasible for most of the process (13-21 % feasible, 29-44 % alive from step 5 to 50 on tune
+seeds 100-115) while the default keeps about half of them feasible, at an offset of a few
+millimetres.
+
+This probe keeps the default everywhere except where the default would calibrate c_max = 0
+(at least ρ₀ = ``initial_alive`` of the first samples feasible). There, and only there,
+c_max = β σ_g, σ_g the standard deviation of the first samples' margins, and the offset
+follows the paper's front-loaded law c_k = c_max (1 - p_k^κ), κ = 0.3 (Table II's), whatever
+the alive fraction shows; μ keeps the default's controller and c = 0 from ``close_at`` on.
+The subclass is defined here; the library is unchanged. ``law-b<β>`` names β; ``-k0.5`` sets
+κ = 0.5 and ``-mu5`` μ₀ = 5.
+
+Usage (the fast budget of ``studies/uvms_default.py``; tune seeds 100-199, test seeds 0-49
+and 200-249)::
+
+    python studies/uvms_spread_law.py --seeds 100:130 --configs law-b1,law-b2,law-b3,law-b4
+    python studies/uvms_spread_law.py --seeds 0:50 --configs law-b2
+    python studies/uvms_spread_law.py --seeds 100:116 --configs table2,default --trace
+    python studies/uvms_spread_law.py --families-2d 20 --configs law-b2   # the 2D families' tune seeds
+
+``--families-2d N`` solves the first N tune seeds of every 2D family of the suite instead, with
+the default and each ``law-*`` configuration at 350 samples x 100 steps (feasible %, arrived %,
+the seeds missed), the same measure as ``studies/default_probe.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+
+from ebmbd import barriers
+from ebmbd.barriers import AdaptiveBarrier, AdaptiveState, aggregate_margin
+from ebmbd.envs import uvms
+from ebmbd.methods.mbd import EBMBD
+
+sys.path.insert(0, str(Path(__file__).parent))
+import uvms_default  # noqa: E402
+
+
+@dataclass(frozen=True)
+class SpreadLawBarrier(AdaptiveBarrier):
+    """``AdaptiveBarrier``; where its calibration gives c_max = 0, c = β σ_g (1 - p^κ) (module doc)."""
+
+    beta: float = 2.0
+    kappa: float = 0.3
+
+    def update(self, state, k, num_steps: int, constraints, alive_fraction) -> AdaptiveState:
+        new = super().update(state, k, num_steps, constraints, alive_fraction)
+        g = aggregate_margin(constraints)
+        g = jnp.where(jnp.isnan(g), -jnp.inf, g)
+        sigma_g = barriers.margin_spread(g)
+        c_q = -barriers._finite_quantile(g, 1.0 - self.initial_alive)
+        first = jnp.asarray(k) == 0
+        clear = ~(c_q > 0)  # at least ρ₀ of the first samples feasible: the default's c_max is 0
+        on_law = jnp.where(first, clear, state.floored > 0)
+        c_max = jnp.where(first, jnp.where(clear, self.beta * sigma_g, new.c_max), state.c_max)
+        law = c_max * jnp.maximum(1.0 - barriers.progress(k + 1, num_steps) ** self.kappa, 0.0)
+        f = jnp.float32
+        return AdaptiveState(
+            f(jnp.where(on_law, law, new.offset)), new.hardness, f(c_max), new.start, f(on_law)
+        )
+
+
+def configs() -> dict:
+    n, s = uvms_default.SAMPLES, uvms_default.STEPS
+    variants = {f"law-b{b:g}": {"beta": b} for b in (0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0)}
+    variants["law-b2-k0.5"] = {"beta": 2.0, "kappa": 0.5}
+    variants["law-b2-mu5"] = {"beta": 2.0, "mu": 5.0}
+    return {
+        name: EBMBD(num_samples=n, num_steps=s, barrier=SpreadLawBarrier(**kw))
+        for name, kw in variants.items()
+    }
+
+
+def families_2d(num_seeds: int, names: list[str]) -> None:
+    """The default and the named ``law-*`` variants on the 2D families' first tune seeds."""
+    import default_probe
+
+    import ebmbd
+    from ebmbd.envs import families as F
+
+    size = {"num_samples": 350, "num_steps": 100}
+    table = {"default": ebmbd.EBMBD(**size)}
+    table.update(
+        {n: ebmbd.EBMBD(**size, barrier=configs()[n].barrier) for n in names if n.startswith("law-")}
+    )
+    fams = ",".join(F.family_names(scale_variants=False, blackbox=False))
+    default_probe.report_missed(fams, num_seeds, table, ",".join(table))
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--seeds", default="100:130", help="A:B, the solve seeds A..B-1")
+    p.add_argument("--configs", default="law-b1,law-b2,law-b3,law-b4")
+    p.add_argument(
+        "--trace", action="store_true", help="also print offset, alive and feasible fractions by step"
+    )
+    p.add_argument("--families-2d", type=int, default=0, metavar="N", help="the 2D families' N tune seeds")
+    a = p.parse_args()
+    if a.families_2d:
+        families_2d(a.families_2d, a.configs.split(","))
+        return
+    lo, hi = (int(v) for v in a.seeds.split(":"))
+    seeds = list(range(lo, hi))
+    table = {**uvms_default.configs(), **configs()}
+    unknown = [n for n in a.configs.split(",") if n not in table]
+    if unknown:
+        raise SystemExit(f"unknown configs {unknown}; choose from {', '.join(table)}")
+    problem = uvms.problem()
+    size = f"{uvms_default.SAMPLES} samples x {uvms_default.STEPS} steps"
+    print(f"UVMS, fast budget {size}, seeds {lo}-{hi - 1}")
+    for name in a.configs.split(","):
+        r, success, collided, ci, seconds = uvms_default.solve_and_score(problem, table[name], seeds)
+        rate = f"{100 * success.mean():3.0f} % [{100 * ci[0]:.0f}-{100 * ci[1]:.0f}]"
+        cost = np.mean(np.asarray(r.cost))
+        line = f"({int(success.sum())}/{len(seeds)})  collided {100 * collided.mean():3.0f} %"
+        line += f"  mean cost {cost:.1f}"
+        print(f"{name:12s} success {rate} {line}  ({seconds:.0f} s)", flush=True)
+        if a.trace:
+            h = r.history
+            off, alive, feas = (np.asarray(v) for v in (h.offset, h.alive_fraction, h.feasible_fraction))
+            print("   step  offset (m, mean over seeds)  alive  feasible")
+            for k in [*range(0, off.shape[1], 5), off.shape[1] - 1]:
+                c = off[:, k].mean() if k > 0 else float("nan")  # step 0's calibration offset is a sentinel
+                print(f"   {k:4d}  {c:8.4f}  {alive[:, k].mean():5.2f}  {feas[:, k].mean():5.2f}")
+
+
+if __name__ == "__main__":
+    main()
