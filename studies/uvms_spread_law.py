@@ -14,7 +14,8 @@ c_max = β σ_g, σ_g the standard deviation of the first samples' margins, and 
 follows the paper's front-loaded law c_k = c_max (1 - p_k^κ), κ = 0.3 (Table II's), whatever
 the alive fraction shows; μ keeps the default's controller and c = 0 from ``close_at`` on.
 The subclass is defined here; the library is unchanged. ``law-b<β>`` names β; ``-k0.5`` sets
-κ = 0.5 and ``-mu5`` μ₀ = 5.
+κ = 0.5 and ``-mu5`` μ₀ = 5. ``law-c0.1`` is a diagnostic, not a candidate: c_max = 0.1 m, Table
+II's constant, where the first samples are clear (which part of the gap to Table II is the scale).
 
 Usage (the fast budget of ``studies/uvms_default.py``; tune seeds 100-199, test seeds 0-49
 and 200-249)::
@@ -54,6 +55,7 @@ class SpreadLawBarrier(AdaptiveBarrier):
 
     beta: float = 2.0
     kappa: float = 0.3
+    fixed_c_max: float = 0.0  # > 0: c_max = this constant instead of β σ_g (a diagnostic, not a candidate)
 
     def update(self, state, k, num_steps: int, constraints, alive_fraction) -> AdaptiveState:
         new = super().update(state, k, num_steps, constraints, alive_fraction)
@@ -64,7 +66,8 @@ class SpreadLawBarrier(AdaptiveBarrier):
         first = jnp.asarray(k) == 0
         clear = ~(c_q > 0)  # at least ρ₀ of the first samples feasible: the default's c_max is 0
         on_law = jnp.where(first, clear, state.floored > 0)
-        c_max = jnp.where(first, jnp.where(clear, self.beta * sigma_g, new.c_max), state.c_max)
+        scale = self.fixed_c_max if self.fixed_c_max > 0 else self.beta * sigma_g
+        c_max = jnp.where(first, jnp.where(clear, scale, new.c_max), state.c_max)
         law = c_max * jnp.maximum(1.0 - barriers.progress(k + 1, num_steps) ** self.kappa, 0.0)
         f = jnp.float32
         return AdaptiveState(
@@ -77,6 +80,7 @@ def configs() -> dict:
     variants = {f"law-b{b:g}": {"beta": b} for b in (0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0)}
     variants["law-b2-k0.5"] = {"beta": 2.0, "kappa": 0.5}
     variants["law-b2-mu5"] = {"beta": 2.0, "mu": 5.0}
+    variants["law-c0.1"] = {"fixed_c_max": 0.1}  # Table II's c_max, read as a constant: a diagnostic
     return {
         name: EBMBD(num_samples=n, num_steps=s, barrier=SpreadLawBarrier(**kw))
         for name, kw in variants.items()
