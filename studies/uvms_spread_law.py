@@ -15,7 +15,8 @@ follows the paper's front-loaded law c_k = c_max (1 - p_k^κ), κ = 0.3 (Table I
 the alive fraction shows; μ keeps the default's controller and c = 0 from ``close_at`` on.
 The subclass is defined here; the library is unchanged. ``law-b<β>`` names β; ``-k0.5`` sets
 κ = 0.5 and ``-mu5`` μ₀ = 5. ``law-c0.1`` is a diagnostic, not a candidate: c_max = 0.1 m, Table
-II's constant, where the first samples are clear (which part of the gap to Table II is the scale).
+II's constant, where the first samples are clear (which part of the gap to Table II is the scale);
+``law-c0.1-close1`` also closes at p = 1 (Table II's) and ``law-c0.1-mu5`` holds μ = 5 (Table II's).
 
 Usage (the fast budget of ``studies/uvms_default.py``; tune seeds 100-199, test seeds 0-49
 and 200-249)::
@@ -81,6 +82,8 @@ def configs() -> dict:
     variants["law-b2-k0.5"] = {"beta": 2.0, "kappa": 0.5}
     variants["law-b2-mu5"] = {"beta": 2.0, "mu": 5.0}
     variants["law-c0.1"] = {"fixed_c_max": 0.1}  # Table II's c_max, read as a constant: a diagnostic
+    variants["law-c0.1-close1"] = {"fixed_c_max": 0.1, "close_at": 1.0}  # and closing at p = 1
+    variants["law-c0.1-mu5"] = {"fixed_c_max": 0.1, "mu": 5.0, "mu_gain": 0.0, "mu_decay_closed": 0.0}
     return {
         name: EBMBD(num_samples=n, num_steps=s, barrier=SpreadLawBarrier(**kw))
         for name, kw in variants.items()
