@@ -16,7 +16,8 @@ the alive fraction shows; μ keeps the default's controller and c = 0 from ``clo
 The subclass is defined here; the library is unchanged. ``law-b<β>`` names β; ``-k0.5`` sets
 κ = 0.5 and ``-mu5`` μ₀ = 5. ``law-c0.1`` is a diagnostic, not a candidate: c_max = 0.1 m, Table
 II's constant, where the first samples are clear (which part of the gap to Table II is the scale);
-``law-c0.1-close1`` also closes at p = 1 (Table II's) and ``law-c0.1-mu5`` holds μ = 5 (Table II's).
+``law-c0.1-close1`` also closes at p = 1 (Table II's), ``law-c0.1-mu5`` holds μ = 5 (Table II's) and
+``law-c0.1-all`` follows the law on every seed, also where the first samples are not clear.
 
 Usage (the fast budget of ``studies/uvms_default.py``; tune seeds 100-199, test seeds 0-49
 and 200-249)::
@@ -57,6 +58,7 @@ class SpreadLawBarrier(AdaptiveBarrier):
     beta: float = 2.0
     kappa: float = 0.3
     fixed_c_max: float = 0.0  # > 0: c_max = this constant instead of β σ_g (a diagnostic, not a candidate)
+    everywhere: bool = False  # the law on every seed, also where the first samples are not clear
 
     def update(self, state, k, num_steps: int, constraints, alive_fraction) -> AdaptiveState:
         new = super().update(state, k, num_steps, constraints, alive_fraction)
@@ -65,7 +67,7 @@ class SpreadLawBarrier(AdaptiveBarrier):
         sigma_g = barriers.margin_spread(g)
         c_q = -barriers._finite_quantile(g, 1.0 - self.initial_alive)
         first = jnp.asarray(k) == 0
-        clear = ~(c_q > 0)  # at least ρ₀ of the first samples feasible: the default's c_max is 0
+        clear = ~(c_q > 0) | self.everywhere  # at least ρ₀ of the first samples feasible: c_max is 0
         on_law = jnp.where(first, clear, state.floored > 0)
         scale = self.fixed_c_max if self.fixed_c_max > 0 else self.beta * sigma_g
         c_max = jnp.where(first, jnp.where(clear, scale, new.c_max), state.c_max)
@@ -84,6 +86,7 @@ def configs() -> dict:
     variants["law-c0.1"] = {"fixed_c_max": 0.1}  # Table II's c_max, read as a constant: a diagnostic
     variants["law-c0.1-close1"] = {"fixed_c_max": 0.1, "close_at": 1.0}  # and closing at p = 1
     variants["law-c0.1-mu5"] = {"fixed_c_max": 0.1, "mu": 5.0, "mu_gain": 0.0, "mu_decay_closed": 0.0}
+    variants["law-c0.1-all"] = {"fixed_c_max": 0.1, "everywhere": True}  # on every seed
     return {
         name: EBMBD(num_samples=n, num_steps=s, barrier=SpreadLawBarrier(**kw))
         for name, kw in variants.items()
