@@ -5,9 +5,9 @@
 Solves the Table I task with the default ``ebmbd.EBMBD(num_samples=N, num_steps=100)`` for a
 batch of seeds, once as the library does and once for each ``--rows`` R with the problem's
 ``evaluate`` wrapped so that each step's N samples are evaluated as a ``jax.lax.map`` over
-N / R pieces of R rows (each piece small enough to stay in a core's cache; the same J and g,
-row for row). The compiled solves alternate, and each time is the best of ``--repeats``
-batches; the last column is the ratio to the library's solve in this process.
+N / R pieces of R rows (each piece small enough to stay in a core's cache; the same J and g
+row for row, up to float32 rounding). The compiled solves alternate, and each time is the best
+of ``--repeats`` batches; the last column is the ratio to the library's solve in this process.
 """
 
 from __future__ import annotations

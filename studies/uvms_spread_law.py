@@ -68,6 +68,8 @@ class SpreadLawBarrier(AdaptiveBarrier):
         c_q = -barriers._finite_quantile(g, 1.0 - self.initial_alive)
         first = jnp.asarray(k) == 0
         clear = ~(c_q > 0) | self.everywhere  # at least ρ₀ of the first samples feasible: c_max is 0
+        # The state's ``floored`` flag carries "on the law" from step 0 on. The parent reads it only
+        # for ``linear_close="floor"`` and ``spread_floor > 0``, both off in every config here.
         on_law = jnp.where(first, clear, state.floored > 0)
         scale = self.fixed_c_max if self.fixed_c_max > 0 else self.beta * sigma_g
         c_max = jnp.where(first, jnp.where(clear, scale, new.c_max), state.c_max)
@@ -101,10 +103,9 @@ def families_2d(num_seeds: int, names: list[str]) -> None:
     from ebmbd.envs import families as F
 
     size = {"num_samples": 350, "num_steps": 100}
+    laws = configs()
     table = {"default": ebmbd.EBMBD(**size)}
-    table.update(
-        {n: ebmbd.EBMBD(**size, barrier=configs()[n].barrier) for n in names if n.startswith("law-")}
-    )
+    table.update({n: ebmbd.EBMBD(**size, barrier=laws[n].barrier) for n in names if n.startswith("law-")})
     fams = ",".join(F.family_names(scale_variants=False, blackbox=False))
     default_probe.report_missed(fams, num_seeds, table, ",".join(table))
 
