@@ -1,16 +1,17 @@
 """Where one step of the default EB-MBD goes on Table I: ``python benchmarks/default_step_parts.py``.
 
-Times the parts of one reverse step of ``ebmbd.EBMBD(num_samples=350, num_steps=100)`` on the
-Table I task for ``--seeds`` seeds (default 25, one CPU device's share of the 50-seed batch
-that ``solve_batch`` splits over two), each part as its own jitted function vmapped over the
-seeds and compiled with the solver's XLA options, on a mid-run state (step 30 of a run).
-Prints milliseconds per step for: drawing the samples (hash noise), the batch evaluation, the
-augmented cost Ĵ, the spread-temperature weights, the weighted mean, the AdaptiveBarrier
-update, the method's whole step, the solver's loop body, and a whole solve divided by its
-S + 1 loop iterations. Parts timed alone fuse differently from the loop, so they need not add
-up to it. Also prints a float32 sort of one step's 350 numbers per seed against the
-integer-key sort of ``ebmbd.quantiles`` (where the version on the path has it). Run with
-``EBMBD_CPU_DEVICES=1`` for one device.
+Times the parts of one reverse step of ``ebmbd.EBMBD(num_samples=N, num_steps=100)``
+(N = ``--samples``, 350 by default) on the Table I task for ``--seeds`` seeds (default 25, one
+CPU device's share of the 50-seed batch that ``solve_batch`` splits over two), each part as its
+own jitted function vmapped over the seeds and compiled with the solver's XLA options, on a
+mid-run state (step 30 of a run). Prints milliseconds per step for: drawing the samples (hash
+noise), the batch evaluation, the augmented cost Ĵ, the spread-temperature weights, the weighted
+mean, the AdaptiveBarrier update, the method's whole step, the solver's loop body, and a whole
+solve divided by its S + 1 loop iterations. Parts timed alone fuse differently from the loop, so
+they need not add up to it. Also prints a float32 sort of one step's N numbers per seed against
+the integer-key sort of ``ebmbd.quantiles`` (where the version on the path has it). The same
+total of rows in two shapes (``--seeds 8 --samples 350`` against ``--seeds 1 --samples 2800``)
+shows which part grows faster than the samples. Run with ``EBMBD_CPU_DEVICES=1`` for one device.
 """
 
 from __future__ import annotations
@@ -36,9 +37,10 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seeds", type=int, default=25)
     p.add_argument("--repeats", type=int, default=10)
+    p.add_argument("--samples", type=int, default=350, help="N of the default EBMBD")
     a = p.parse_args()
     problem = obstacles2d.problem()
-    method = ebmbd.EBMBD(num_samples=350, num_steps=100)
+    method = ebmbd.EBMBD(num_samples=a.samples, num_steps=100)
     shape = tuple(problem.decision_shape)
     keys = jnp.stack([jax.random.PRNGKey(i) for i in range(a.seeds)])
     k = jnp.asarray(30)
@@ -83,7 +85,8 @@ def main() -> None:
     solve = compiled_like_solver(problem, jax.vmap(partial(run, problem, method)), keys)
     parts["whole solve / (S + 1)"] = 1e3 * best_time(solve, keys, repeats=3) / (method.num_steps + 1)
     print(
-        f"one reverse step of the default EBMBD, Table I, {a.seeds} seeds x 350 samples, {jax.devices()[0]}"
+        f"one reverse step of the default EBMBD, Table I, {a.seeds} seeds x {a.samples} samples, "
+        f"{jax.devices()[0]}"
     )
     for name, t in parts.items():
         print(f"  {name:46s} {t:7.3f} ms")

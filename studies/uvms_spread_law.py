@@ -18,6 +18,13 @@ The subclass is defined here; the library is unchanged. ``law-b<β>`` names β; 
 II's constant, where the first samples are clear (which part of the gap to Table II is the scale);
 ``law-c0.1-close1`` also closes at p = 1 (Table II's), ``law-c0.1-mu5`` holds μ = 5 (Table II's) and
 ``law-c0.1-all`` follows the law on every seed, also where the first samples are not clear.
+``law-b<β>-all`` follows the law with c_max = β σ_g on every seed, whatever the first samples
+show; ``law-b<β>-floor`` keeps the default's schedule on every seed but never lets its offset fall
+below the law, c = max(the default's c, c_max' (1 - p^κ)), c_max' = max(the default's c_max, β σ_g).
+``law-b2-floor-gate<φ>`` floors the offset only while at least a fraction φ of the step's samples is
+feasible (the default's own state otherwise untouched): the form the library adopted as
+``AdaptiveBarrier(law_floor=2.0)`` (``law_gate`` φ = 0.2), which gives the same plans (``law-lib``
+is that library form: ``--families-2d 40 --configs law-b2-floor-gate0.2,law-lib``).
 
 Usage (the fast budget of ``studies/uvms_default.py``; tune seeds 100-199, test seeds 0-49
 and 200-249)::
@@ -26,10 +33,15 @@ and 200-249)::
     python studies/uvms_spread_law.py --seeds 0:50 --configs law-b2
     python studies/uvms_spread_law.py --seeds 100:116 --configs table2,default --trace
     python studies/uvms_spread_law.py --families-2d 20 --configs law-b2   # the 2D families' tune seeds
+    python studies/uvms_spread_law.py --table1 50 --configs law-b2-all    # Table I's task
+    python studies/uvms_spread_law.py --first-feasible 40 --families narrow/point/dist-quad
 
 ``--families-2d N`` solves the first N tune seeds of every 2D family of the suite instead, with
 the default and each ``law-*`` configuration at 350 samples x 100 steps (feasible %, arrived %,
-the seeds missed), the same measure as ``studies/default_probe.py``.
+the seeds missed), the same measure as ``studies/default_probe.py`` (``--families`` picks
+some). ``--table1 N`` solves Table I's task on seeds 0..N-1 with the default and each ``law-*``
+configuration; ``--first-feasible N`` prints, per 2D family, how often the default's first
+samples are all feasible or at least 90 % feasible on the first N tune seeds.
 """
 
 from __future__ import annotations
@@ -59,6 +71,8 @@ class SpreadLawBarrier(AdaptiveBarrier):
     kappa: float = 0.3
     fixed_c_max: float = 0.0  # > 0: c_max = this constant instead of β σ_g (a diagnostic, not a candidate)
     everywhere: bool = False  # the law on every seed, also where the first samples are not clear
+    as_floor: bool = False  # on every seed: c = max(the default's offset, the law at max(c_max, β σ_g))
+    feasible_gate: float = 0.0  # > 0, with as_floor: the law floors c only while this fraction is feasible
 
     def update(self, state, k, num_steps: int, constraints, alive_fraction) -> AdaptiveState:
         new = super().update(state, k, num_steps, constraints, alive_fraction)
@@ -72,6 +86,22 @@ class SpreadLawBarrier(AdaptiveBarrier):
         # for ``linear_close="floor"`` and ``spread_floor > 0``, both off in every config here.
         on_law = jnp.where(first, clear, state.floored > 0)
         scale = self.fixed_c_max if self.fixed_c_max > 0 else self.beta * sigma_g
+        if self.as_floor and self.feasible_gate > 0:
+            # the default's own state untouched; the law's scale rides in ``floored`` (read by the
+            # parent only with linear_close="floor" or spread_floor > 0, off here)
+            scale0 = jnp.where(first, jnp.maximum(new.c_max, scale), state.floored)
+            law = scale0 * jnp.maximum(1.0 - barriers.progress(k + 1, num_steps) ** self.kappa, 0.0)
+            feasible = jnp.mean(g >= 0)
+            c = jnp.where(feasible >= self.feasible_gate, jnp.maximum(new.offset, law), new.offset)
+            f = jnp.float32
+            return AdaptiveState(f(c), new.hardness, new.c_max, new.start, f(scale0))
+        if self.as_floor:
+            c_max = jnp.where(first, jnp.maximum(new.c_max, scale), state.c_max)
+            law = c_max * jnp.maximum(1.0 - barriers.progress(k + 1, num_steps) ** self.kappa, 0.0)
+            f = jnp.float32
+            return AdaptiveState(
+                f(jnp.maximum(new.offset, law)), new.hardness, f(c_max), new.start, new.floored
+            )
         c_max = jnp.where(first, jnp.where(clear, scale, new.c_max), state.c_max)
         law = c_max * jnp.maximum(1.0 - barriers.progress(k + 1, num_steps) ** self.kappa, 0.0)
         f = jnp.float32
@@ -89,13 +119,23 @@ def configs() -> dict:
     variants["law-c0.1-close1"] = {"fixed_c_max": 0.1, "close_at": 1.0}  # and closing at p = 1
     variants["law-c0.1-mu5"] = {"fixed_c_max": 0.1, "mu": 5.0, "mu_gain": 0.0, "mu_decay_closed": 0.0}
     variants["law-c0.1-all"] = {"fixed_c_max": 0.1, "everywhere": True}  # on every seed
-    return {
+    variants.update({f"law-b{b:g}-floor": {"beta": b, "as_floor": True} for b in (0.5, 1.0, 2.0, 3.0)})
+    for phi in (0.02, 0.05, 0.1, 0.2, 0.3):
+        variants[f"law-b2-floor-gate{phi:g}"] = {"beta": 2.0, "as_floor": True, "feasible_gate": phi}
+    for k in (0.1, 0.5, 1.0):
+        variants[f"law-b2-k{k:g}-floor"] = {"beta": 2.0, "kappa": k, "as_floor": True}
+        variants[f"law-b2-k{k:g}-all"] = {"beta": 2.0, "kappa": k, "everywhere": True}
+    variants.update({f"law-b{b:g}-all": {"beta": b, "everywhere": True} for b in (1.0, 2.0, 3.0)})
+    table = {
         name: EBMBD(num_samples=n, num_steps=s, barrier=SpreadLawBarrier(**kw))
         for name, kw in variants.items()
     }
+    # the library's form of law-b2-floor-gate0.2, to check the two give the same plans
+    table["law-lib"] = EBMBD(num_samples=n, num_steps=s, barrier=AdaptiveBarrier(law_floor=2.0))
+    return table
 
 
-def families_2d(num_seeds: int, names: list[str]) -> None:
+def families_2d(num_seeds: int, names: list[str], families: str = "") -> None:
     """The default and the named ``law-*`` variants on the 2D families' first tune seeds."""
     import default_probe
 
@@ -106,8 +146,49 @@ def families_2d(num_seeds: int, names: list[str]) -> None:
     laws = configs()
     table = {"default": ebmbd.EBMBD(**size)}
     table.update({n: ebmbd.EBMBD(**size, barrier=laws[n].barrier) for n in names if n.startswith("law-")})
-    fams = ",".join(F.family_names(scale_variants=False, blackbox=False))
+    fams = families or ",".join(F.family_names(scale_variants=False, blackbox=False))
     default_probe.report_missed(fams, num_seeds, table, ",".join(table))
+
+
+def first_feasible(num_seeds: int, families: str) -> None:
+    """Per 2D family: the default's first-step feasible fraction on its first N tune seeds."""
+    import ebmbd
+    from ebmbd.envs import families as F
+
+    method = ebmbd.EBMBD(num_samples=350, num_steps=100)
+    for fam in (families or ",".join(F.family_names(scale_variants=False, blackbox=False))).split(","):
+        tasks = [F.make_task(fam, s) for s in F.split_seeds("tune", num_seeds)]
+        fr = np.array(
+            [
+                float(np.asarray(ebmbd.solve(t.problem, method, seed=t.seed).history.feasible_fraction)[0])
+                for t in tasks
+            ]
+        )
+        print(
+            f"{fam:40s} first samples: all feasible on {int((fr == 1).sum())} of {len(fr)}, at least 90 % on "
+            f"{int((fr >= 0.9).sum())}, median feasible fraction {np.median(fr):.3f}",
+            flush=True,
+        )
+
+
+def table1(num_seeds: int, names: list[str]) -> None:
+    """The default and the named ``law-*`` variants on Table I's task, seeds 0..N-1, 350 x 100."""
+    import ebmbd
+    from ebmbd.envs import obstacles2d
+
+    size = {"num_samples": 350, "num_steps": 100}
+    laws = configs()
+    table = {"default": ebmbd.EBMBD(**size)}
+    table.update({n: ebmbd.EBMBD(**size, barrier=laws[n].barrier) for n in names if n.startswith("law-")})
+    problem = obstacles2d.problem()
+    for name, m in table.items():
+        r = ebmbd.solve_batch(problem, m, seeds=range(num_seeds))
+        fd = obstacles2d.final_distance(r.states)
+        print(
+            f"Table I {name:14s} feasible {100 * np.mean(r.feasible):5.1f} %  "
+            f"mean cost {np.mean(r.cost):7.1f}  mean final distance {np.mean(fd):.3f}",
+            flush=True,
+        )
 
 
 def main() -> None:
@@ -118,9 +199,24 @@ def main() -> None:
         "--trace", action="store_true", help="also print offset, alive and feasible fractions by step"
     )
     p.add_argument("--families-2d", type=int, default=0, metavar="N", help="the 2D families' N tune seeds")
+    p.add_argument("--families", default="", help="with --families-2d: these families (default: every one)")
+    p.add_argument(
+        "--first-feasible",
+        type=int,
+        default=0,
+        metavar="N",
+        help="the default's first-step feasible fraction",
+    )
+    p.add_argument("--table1", type=int, default=0, metavar="N", help="Table I's task, seeds 0..N-1")
     a = p.parse_args()
+    if a.first_feasible:
+        first_feasible(a.first_feasible, a.families)
+        return
+    if a.table1:
+        table1(a.table1, a.configs.split(","))
+        return
     if a.families_2d:
-        families_2d(a.families_2d, a.configs.split(","))
+        families_2d(a.families_2d, a.configs.split(","), a.families)
         return
     lo, hi = (int(v) for v in a.seeds.split(":"))
     seeds = list(range(lo, hi))

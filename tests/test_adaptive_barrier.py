@@ -94,6 +94,10 @@ def test_update_is_jittable_and_handles_nan_and_no_constraints():
         {"mu_decay_closed": -1.0},
         {"aggregation": "max"},
         {"spread_floor": -0.5},
+        {"law_floor": -1.0},
+        {"law_floor": 2.0, "law_kappa": 0.0},
+        {"law_floor": 2.0, "law_gate": 1.5},
+        {"law_floor": 2.0, "calibrate": "binding"},
     ],
 )
 def test_bad_parameters_raise(kwargs):
@@ -114,6 +118,65 @@ def test_spread_floor_sets_c_max_when_every_first_sample_is_clear():
     b = AdaptiveBarrier(spread_floor=2.0)
     st = b.update(b.init_state(S), 0, S, clear, jnp.float32(1.0))
     assert float(st.c_max) == pytest.approx(2.0 * sigma, rel=1e-4)
+
+
+def _run_updates(barrier, margins_by_step):
+    """The barrier's states after each update on the given (N,) margins of steps 0, 1, ..."""
+    st, out = barrier.init_state(S), []
+    for k, g in enumerate(margins_by_step):
+        st = barrier.update(st, k, S, _cons(g), jnp.float32(np.mean(g >= 0)))
+        out.append(st)
+    return out
+
+
+def test_law_floor_holds_the_offset_at_the_law_on_clear_samples():
+    clear = np.linspace(0.2, 0.6, 101)  # every sample feasible: the default closes at once (c_max = 0)
+    sigma = float(np.std(clear))
+    plain = _run_updates(AdaptiveBarrier(), [clear] * 6)
+    law = _run_updates(AdaptiveBarrier(law_floor=2.0), [clear] * 6)
+    assert all(float(st.offset) == 0.0 for st in plain)
+    for k, (p, q) in enumerate(zip(plain, law, strict=True)):
+        want = 2.0 * sigma * (1.0 - ((k + 1) / (S - 1)) ** 0.3)
+        assert float(q.offset) == pytest.approx(want, rel=1e-4), k
+        assert float(q.law_scale) == pytest.approx(2.0 * sigma, rel=1e-4)
+        assert float(q.hardness) == float(p.hardness)  # μ reads the offset before the floor
+        assert float(q.c_max) == float(p.c_max) == 0.0  # the default's own calibration is untouched
+    off, _ = AdaptiveBarrier(law_floor=2.0).params(law[-1], int(0.85 * S) + 1, S)
+    assert float(off) == 0.0  # closed: the true constraint, whatever the law says
+
+
+def test_law_floor_uses_the_larger_of_c_max_and_the_spread_and_never_lowers_the_offset():
+    g = np.linspace(-0.5, 1.5, 101)  # c_max = 0.3 from the quantile, 2 sigma = 1.15
+    plain = _run_updates(AdaptiveBarrier(), [g] * 4)
+    law = _run_updates(AdaptiveBarrier(law_floor=2.0), [g] * 4)
+    assert float(law[0].law_scale) == pytest.approx(2.0 * np.std(g), rel=1e-4)
+    small = _run_updates(AdaptiveBarrier(law_floor=0.1), [g] * 4)
+    assert float(small[0].law_scale) == pytest.approx(0.3, abs=1e-5)  # c_max is larger than 0.1 sigma
+    for p, q in zip(plain, law, strict=True):
+        assert float(q.offset) >= float(p.offset)
+
+
+def test_law_floor_is_released_while_too_few_samples_are_feasible():
+    clear = np.linspace(0.2, 0.6, 101)
+    mostly_dead = np.linspace(-0.6, 0.05, 101)  # 8 of 101 feasible, under the 20 % gate
+    steps = [clear, mostly_dead, mostly_dead]
+    plain = _run_updates(AdaptiveBarrier(), steps)
+    law = _run_updates(AdaptiveBarrier(law_floor=2.0), steps)
+    assert float(law[0].offset) > float(plain[0].offset)  # step 0: every sample feasible, the law holds
+    # from step 1 on the schedule is the default's from the offset the law left: no floor
+    want = AdaptiveBarrier().update(law[0], 1, S, _cons(mostly_dead), jnp.float32(np.mean(mostly_dead >= 0)))
+    assert float(law[1].offset) == float(want.offset)
+    open_gate = _run_updates(AdaptiveBarrier(law_floor=2.0, law_gate=0.05), steps)
+    law_1 = float(open_gate[0].law_scale) * (1.0 - (2 / (S - 1)) ** 0.3)
+    assert float(open_gate[1].offset) >= law_1 * (1 - 1e-6)
+
+
+def test_law_floor_off_is_the_default_state_for_state():
+    rng = np.random.default_rng(3)
+    steps = [rng.normal(0.1, 0.4, size=64) for _ in range(8)]
+    plain, off = _run_updates(AdaptiveBarrier(), steps), _run_updates(AdaptiveBarrier(law_floor=0.0), steps)
+    for p, q in zip(plain, off, strict=True):
+        assert all(float(a) == float(b) for a, b in zip(p, q, strict=True))
 
 
 def test_spread_floor_does_not_touch_a_positive_quantile():

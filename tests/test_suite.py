@@ -140,3 +140,11 @@ def test_shooting_reference_runs_on_family_tasks_and_is_checked_in_numpy():
         assert bool(r["feasible"]) == ok
         assert ok, f"SLSQP from 4 starts should solve the 2D balls task {t.seed}"
         assert r["cost"] >= 0 and r["x"].shape == (2,)
+
+
+def test_every_named_method_is_built_and_labelled():
+    built = suite.methods(8, 4)
+    names = suite.METHODS + suite.REFERENCES + suite.CANDIDATES
+    assert set(built) == set(names)
+    assert all(name in suite.LABELS for name in names)
+    assert built["eb-mbd-law-floor"].barrier.law_floor == 2.0

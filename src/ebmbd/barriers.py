@@ -194,6 +194,7 @@ class AdaptiveState(NamedTuple):
             while ``calibrate="binding"`` waits for the constraint to bind.
         start: p_cal, the progress of the calibration step (0 unless ``calibrate="binding"``).
         floored: 1.0 where c_max came from ``spread_floor`` (every first sample clear), else 0.0.
+        law_scale: ĉ of the offset law floor (``law_floor``), set after the calibration step; 0 when off.
     """
 
     offset: jnp.ndarray
@@ -201,6 +202,7 @@ class AdaptiveState(NamedTuple):
     c_max: jnp.ndarray
     start: jnp.ndarray = np.float32(0.0)
     floored: jnp.ndarray = np.float32(0.0)
+    law_scale: jnp.ndarray = np.float32(0.0)
 
 
 def _finite_quantile(g: jnp.ndarray, q: float) -> jnp.ndarray:
@@ -321,6 +323,18 @@ class AdaptiveBarrier(Barrier):
        then alive means truly feasible, so a healthy a_k lets the boundary layer
        shrink quickly toward the cheaper boundary); μ ∈ [μ₀, μ₀ · ``mu_range``], μ₀ = ``mu``.
 
+    4. **Offset law floor** (``law_floor`` = β_law > 0; off by default). After the calibration
+       ĉ = max(c_max, β_law σ_g) (σ_g of the first margins), and while at least a fraction
+       ``law_gate`` of step k's samples is feasible, c_{k+1} = max(c_{k+1}, ĉ (1 - p_{k+1}^κ)),
+       κ = ``law_kappa``: the paper's front-loaded law (§IV, c_s = c_max (1 - p^κ)) in the samples'
+       own units, as a lower bound on the offset of steps 2-3. It keeps the offset loose for
+       most of the process where the samples would let it close at once (on the UVMS task at
+       least ρ₀ of the first samples clear the box, so c_max = 0), which lets the samples reach
+       through an obstacle towards the target and be squeezed out as the law closes; the gate
+       releases it where nearly every sample has gone infeasible (an iterate cut through a thin
+       wall, which the law alone would hold there until it closes). μ (step 3) reads the
+       offset before the floor. ``docs/suite.md`` has its measurements.
+
     Derivation from Theorem 1. In the local regime the iterate sits in the boundary
     layer g(x*) >= μ_{s+1}/L_J - c_{s+1}, and a sample is alive with probability at
     least Φ((μ_{s+1}/L_J - d_s + c_s - c_{s+1}) / σ_s), d_s the drift term. Keeping it
@@ -363,6 +377,9 @@ class AdaptiveBarrier(Barrier):
         aggregation: ``"min"`` (paper) or ``"sum"`` (per-entry log barriers).
         calibrate: ``"first"`` (c_max from step 0's samples) or ``"binding"`` (from the first
             step where fewer than ρ₀ of the samples are feasible; see step 1).
+        law_floor: β_law of the offset law floor (step 4); 0 turns it off.
+        law_kappa: κ of the law floor.
+        law_gate: the feasible fraction of a step's samples below which the law floor is released.
     """
 
     target_alive: float = 0.5
@@ -379,6 +396,9 @@ class AdaptiveBarrier(Barrier):
     mu_decay_closed: float = 0.3
     aggregation: Aggregation = "min"
     calibrate: Literal["first", "binding"] = "first"
+    law_floor: float = 0.0
+    law_kappa: float = 0.3
+    law_gate: float = 0.2
 
     def __post_init__(self):
         _check_numbers(self)
@@ -416,11 +436,22 @@ class AdaptiveBarrier(Barrier):
             raise ValueError(f"mu_decay_closed must be >= 0, got {self.mu_decay_closed}")
         if not 0 <= self.min_alive < 1:
             raise ValueError(f"min_alive must be in [0, 1), got {self.min_alive}; 0 disables the back-off")
+        if not self.law_floor >= 0:
+            raise ValueError(f"law_floor must be >= 0, got {self.law_floor}; 0 turns the law floor off")
+        if not self.law_kappa > 0:
+            raise ValueError(f"law_kappa must be > 0, got {self.law_kappa}; it is the law's exponent κ")
+        if not 0 <= self.law_gate <= 1:
+            raise ValueError(f"law_gate must be in [0, 1], got {self.law_gate}; it is a feasible fraction")
+        if self.law_floor > 0 and self.calibrate == "binding":
+            raise ValueError(
+                "law_floor applies only to calibrate='first' (its scale is set by the first samples); "
+                "set law_floor=0 with calibrate='binding'"
+            )
         _check_aggregation(self.aggregation)
 
     def init_state(self, num_steps: int) -> AdaptiveState:
         f = jnp.float32
-        return AdaptiveState(f(CALIBRATION_OFFSET), f(self.mu), f(0.0), f(0.0), f(0.0))
+        return AdaptiveState(f(CALIBRATION_OFFSET), f(self.mu), f(0.0), f(0.0), f(0.0), f(0.0))
 
     def params(self, state: AdaptiveState, k, num_steps: int):
         closed = progress(k, num_steps) >= self.close_at
@@ -486,7 +517,13 @@ class AdaptiveBarrier(Barrier):
             self.mu_decay_closed,
             hold=first | waiting,
         )
+        law_scale = state.law_scale
+        if self.law_floor > 0:  # step 4, after μ: the controller reads the offset of steps 2-3
+            law_scale = jnp.where(first, jnp.maximum(c_max, self.law_floor * sigma_g), state.law_scale)
+            law = law_scale * jnp.maximum(1.0 - progress(k + 1, num_steps) ** self.law_kappa, 0.0)
+            gate_open = jnp.mean(g >= 0) >= self.law_gate
+            c_next = jnp.where(gate_open, jnp.maximum(c_next, law), c_next)
         c_next = jnp.where(waiting, CALIBRATION_OFFSET, c_next)
         c_max = jnp.where(waiting, -1.0, c_max)
         f = jnp.float32
-        return AdaptiveState(f(c_next), f(mu_next), f(c_max), f(start), f(floored))
+        return AdaptiveState(f(c_next), f(mu_next), f(c_max), f(start), f(floored), f(law_scale))
