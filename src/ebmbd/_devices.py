@@ -9,8 +9,10 @@ import os
 def configure_cpu_devices() -> None:
     """Ask JAX for one CPU device per core, so ``solve_batch`` can use every core.
 
-    XLA runs each CPU computation on a single thread; with several host devices
-    a batch of seeds is sharded across them (see ``ebmbd.solver.batch_devices``).
+    XLA's CPU runtime spreads only parts of one computation over the cores; with
+    several host devices a batch of seeds is sharded across them (see
+    ``ebmbd.solver.batch_devices``), which keeps every core busy
+    (``benchmarks/cpu_use.py`` measures both).
     Set ``EBMBD_CPU_DEVICES=1`` to opt out, or any count to override. Nothing is
     changed if JAX's backend is already initialised or the device count was set
     through ``XLA_FLAGS``.
