@@ -35,13 +35,16 @@ and 200-249)::
     python studies/uvms_spread_law.py --families-2d 20 --configs law-b2   # the 2D families' tune seeds
     python studies/uvms_spread_law.py --table1 50 --configs law-b2-all    # Table I's task
     python studies/uvms_spread_law.py --first-feasible 40 --families narrow/point/dist-quad
+    python studies/uvms_spread_law.py --trace-2d 16 --families narrow/point/dist-quad --configs law-b2-floor
 
 ``--families-2d N`` solves the first N tune seeds of every 2D family of the suite instead, with
 the default and each ``law-*`` configuration at 350 samples x 100 steps (feasible %, arrived %,
 the seeds missed), the same measure as ``studies/default_probe.py`` (``--families`` picks
 some). ``--table1 N`` solves Table I's task on seeds 0..N-1 with the default and each ``law-*``
 configuration; ``--first-feasible N`` prints, per 2D family, how often the default's first
-samples are all feasible or at least 90 % feasible on the first N tune seeds.
+samples are all feasible or at least 90 % feasible on the first N tune seeds; ``--trace-2d SEED``
+traces one task of the first of ``--families`` step by step, with the default and each ``law-*``
+configuration.
 """
 
 from __future__ import annotations
@@ -171,6 +174,28 @@ def first_feasible(num_seeds: int, families: str) -> None:
         )
 
 
+def trace_2d(family: str, seed: int, names: list[str]) -> None:
+    """One 2D task solved with the default and each named ``law-*`` variant, traced every 6 steps."""
+    import ebmbd
+    from ebmbd.envs import families as F
+
+    size = {"num_samples": 350, "num_steps": 100}
+    laws = configs()
+    table = {"default": ebmbd.EBMBD(**size)}
+    table.update({n: ebmbd.EBMBD(**size, barrier=laws[n].barrier) for n in names if n.startswith("law-")})
+    task = F.make_task(family, seed)
+    for name, method in table.items():
+        h = ebmbd.solve(task.problem, method, seed, diagnostics=True).history
+        print(f"{family} seed {seed}, {name}")
+        for k in [*range(0, size["num_steps"], 6), size["num_steps"] - 1]:
+            end = np.asarray(task.problem.outputs(np.asarray(h.iterates)[k])["states"])[-1, :2]
+            print(
+                f"   step {k:3d}  alive {h.alive_fraction[k]:.2f}  feasible {h.feasible_fraction[k]:.2f}  "
+                f"c {h.offset[k]:.3f}  mu {h.hardness[k]:.2f}  iterate margin {h.iterate_margin[k]:.3f}  "
+                f"iterate final distance {np.linalg.norm(end - task.target):.2f}"
+            )
+
+
 def table1(num_seeds: int, names: list[str]) -> None:
     """The default and the named ``law-*`` variants on Table I's task, seeds 0..N-1, 350 x 100."""
     import ebmbd
@@ -207,8 +232,14 @@ def main() -> None:
         metavar="N",
         help="the default's first-step feasible fraction",
     )
+    p.add_argument(
+        "--trace-2d", type=int, default=None, metavar="SEED", help="one task of the first --families, traced"
+    )
     p.add_argument("--table1", type=int, default=0, metavar="N", help="Table I's task, seeds 0..N-1")
     a = p.parse_args()
+    if a.trace_2d is not None:
+        trace_2d(a.families.split(",")[0], a.trace_2d, a.configs.split(","))
+        return
     if a.first_feasible:
         first_feasible(a.first_feasible, a.families)
         return
