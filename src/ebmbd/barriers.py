@@ -331,9 +331,10 @@ class AdaptiveBarrier(Barrier):
        most of the process where the samples would let it close at once (on the UVMS task at
        least ρ₀ of the first samples clear the box, so c_max = 0), which lets the samples reach
        through an obstacle towards the target and be squeezed out as the law closes; the gate
-       releases it where nearly every sample has gone infeasible (an iterate cut through a thin
-       wall, which the law alone would hold there until it closes). μ (step 3) reads the
-       offset before the floor. ``docs/suite.md`` has its measurements.
+       releases it at steps where fewer than ``law_gate`` of the samples are feasible (such as
+       an iterate cut through a thin wall, which the law alone would hold there until it
+       closes). μ (step 3) reads the offset before the floor. ``docs/suite.md`` has its
+       measurements.
 
     Derivation from Theorem 1. In the local regime the iterate sits in the boundary
     layer g(x*) >= μ_{s+1}/L_J - c_{s+1}, and a sample is alive with probability at
