@@ -1,4 +1,4 @@
-"""The README's code runs as written, and its test line is the one CI runs."""
+"""The README's code runs as written, its test line is the one CI runs, and studies/README.md lists every study."""
 
 from __future__ import annotations
 
@@ -68,3 +68,9 @@ def test_readme_robot_block_is_the_example_script():
     script = (ROOT / "examples" / "your_own_robot.py").read_text()
     code = script.split('"""', 2)[2].strip() if script.startswith('"""') else script.strip()
     assert block[0].strip() == code
+
+
+def test_every_study_is_in_the_studies_index():
+    index = (ROOT / "studies" / "README.md").read_text()
+    missing = [p.name for p in sorted((ROOT / "studies").glob("*.py")) if f"studies/{p.name}" not in index]
+    assert not missing, f"add these studies to studies/README.md: {missing}"
