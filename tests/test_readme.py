@@ -1,4 +1,5 @@
-"""The README's code runs as written, its test line is the one CI runs, and studies/README.md lists every study."""
+"""The README's code runs as written, its test line is the one CI runs, and the studies index
+lists every study."""
 
 from __future__ import annotations
 
