@@ -21,7 +21,8 @@ II's constant, where the first samples are clear (which part of the gap to Table
 ``law-b<β>-all`` follows the law with c_max = β σ_g on every seed, whatever the first samples
 show; ``law-b<β>-floor`` keeps the default's schedule on every seed but never lets its offset fall
 below the law, c = max(the default's c, c_max' (1 - p^κ)), c_max' = max(the default's c_max, β σ_g).
-``law-b2-floor-gate<φ>`` floors the offset only while at least a fraction φ of the step's samples is
+``law-b2-max-all`` is ``law-b2-all`` with the law's scale max(β σ_g, the default's calibrated
+c_max). ``law-b2-floor-gate<φ>`` floors the offset only while at least a fraction φ of the step's samples is
 feasible (the default's own state otherwise untouched): the form the library adopted as
 ``AdaptiveBarrier(law_floor=2.0)`` (``law_gate`` φ = 0.2), which gives the same plans (``law-lib``
 is that library form: ``--families-2d 40 --configs law-b2-floor-gate0.2,law-lib``).
@@ -75,6 +76,7 @@ class SpreadLawBarrier(AdaptiveBarrier):
     fixed_c_max: float = 0.0  # > 0: c_max = this constant instead of β σ_g (a diagnostic, not a candidate)
     everywhere: bool = False  # the law on every seed, also where the first samples are not clear
     as_floor: bool = False  # on every seed: c = max(the default's offset, the law at max(c_max, β σ_g))
+    scale_at_least_c_max: bool = False  # the law's scale max(β σ_g, the default's calibrated c_max)
     feasible_gate: float = 0.0  # > 0, with as_floor: the law floors c only while this fraction is feasible
 
     def update(self, state, k, num_steps: int, constraints, alive_fraction) -> AdaptiveState:
@@ -89,6 +91,8 @@ class SpreadLawBarrier(AdaptiveBarrier):
         # for ``linear_close="floor"`` and ``spread_floor > 0``, both off in every config here.
         on_law = jnp.where(first, clear, state.floored > 0)
         scale = self.fixed_c_max if self.fixed_c_max > 0 else self.beta * sigma_g
+        if self.scale_at_least_c_max:
+            scale = jnp.maximum(scale, new.c_max)
         if self.as_floor and self.feasible_gate > 0:
             # the default's own state untouched; the law's scale rides in ``floored`` (read by the
             # parent only with linear_close="floor" or spread_floor > 0, off here)
@@ -128,6 +132,7 @@ def configs() -> dict:
     for k in (0.1, 0.5, 1.0):
         variants[f"law-b2-k{k:g}-floor"] = {"beta": 2.0, "kappa": k, "as_floor": True}
         variants[f"law-b2-k{k:g}-all"] = {"beta": 2.0, "kappa": k, "everywhere": True}
+    variants["law-b2-max-all"] = {"beta": 2.0, "everywhere": True, "scale_at_least_c_max": True}
     variants.update({f"law-b{b:g}-all": {"beta": b, "everywhere": True} for b in (1.0, 2.0, 3.0)})
     table = {
         name: EBMBD(num_samples=n, num_steps=s, barrier=SpreadLawBarrier(**kw))
