@@ -23,9 +23,8 @@ show; ``law-b<β>-floor`` keeps the default's schedule on every seed but never l
 below the law, c = max(the default's c, c_max' (1 - p^κ)), c_max' = max(the default's c_max, β σ_g).
 ``law-b2-max-all`` is ``law-b2-all`` with the law's scale max(β σ_g, the default's calibrated
 c_max). ``law-b2-floor-gate<φ>`` floors the offset only while at least a fraction φ of the step's samples is
-feasible (the default's own state otherwise untouched): the form the library adopted as
-``AdaptiveBarrier(law_floor=2.0)`` (``law_gate`` φ = 0.2), which gives the same plans (``law-lib``
-is that library form: ``--families-2d 40 --configs law-b2-floor-gate0.2,law-lib``).
+feasible (the default's own state otherwise untouched): the library's
+``AdaptiveBarrier(law_floor=2.0, law_gate=φ)``.
 
 Usage (the fast budget of ``studies/uvms_default.py``; tune seeds 100-199, test seeds 0-49
 and 200-249)::
@@ -77,7 +76,6 @@ class SpreadLawBarrier(AdaptiveBarrier):
     everywhere: bool = False  # the law on every seed, also where the first samples are not clear
     as_floor: bool = False  # on every seed: c = max(the default's offset, the law at max(c_max, β σ_g))
     scale_at_least_c_max: bool = False  # the law's scale max(β σ_g, the default's calibrated c_max)
-    feasible_gate: float = 0.0  # > 0, with as_floor: the law floors c only while this fraction is feasible
 
     def update(self, state, k, num_steps: int, constraints, alive_fraction) -> AdaptiveState:
         new = super().update(state, k, num_steps, constraints, alive_fraction)
@@ -93,15 +91,6 @@ class SpreadLawBarrier(AdaptiveBarrier):
         scale = self.fixed_c_max if self.fixed_c_max > 0 else self.beta * sigma_g
         if self.scale_at_least_c_max:
             scale = jnp.maximum(scale, new.c_max)
-        if self.as_floor and self.feasible_gate > 0:
-            # the default's own state untouched; the law's scale rides in ``floored`` (read by the
-            # parent only with linear_close="floor" or spread_floor > 0, off here)
-            scale0 = jnp.where(first, jnp.maximum(new.c_max, scale), state.floored)
-            law = scale0 * jnp.maximum(1.0 - barriers.progress(k + 1, num_steps) ** self.kappa, 0.0)
-            feasible = jnp.mean(g >= 0)
-            c = jnp.where(feasible >= self.feasible_gate, jnp.maximum(new.offset, law), new.offset)
-            f = jnp.float32
-            return AdaptiveState(f(c), new.hardness, new.c_max, new.start, f(scale0))
         if self.as_floor:
             c_max = jnp.where(first, jnp.maximum(new.c_max, scale), state.c_max)
             law = c_max * jnp.maximum(1.0 - barriers.progress(k + 1, num_steps) ** self.kappa, 0.0)
@@ -127,8 +116,6 @@ def configs() -> dict:
     variants["law-c0.1-mu5"] = {"fixed_c_max": 0.1, "mu": 5.0, "mu_gain": 0.0, "mu_decay_closed": 0.0}
     variants["law-c0.1-all"] = {"fixed_c_max": 0.1, "everywhere": True}  # on every seed
     variants.update({f"law-b{b:g}-floor": {"beta": b, "as_floor": True} for b in (0.5, 1.0, 2.0, 3.0)})
-    for phi in (0.02, 0.05, 0.1, 0.2, 0.3):
-        variants[f"law-b2-floor-gate{phi:g}"] = {"beta": 2.0, "as_floor": True, "feasible_gate": phi}
     for k in (0.1, 0.5, 1.0):
         variants[f"law-b2-k{k:g}-floor"] = {"beta": 2.0, "kappa": k, "as_floor": True}
         variants[f"law-b2-k{k:g}-all"] = {"beta": 2.0, "kappa": k, "everywhere": True}
@@ -138,8 +125,20 @@ def configs() -> dict:
         name: EBMBD(num_samples=n, num_steps=s, barrier=SpreadLawBarrier(**kw))
         for name, kw in variants.items()
     }
-    # the library's form of law-b2-floor-gate0.2, to check the two give the same plans
-    table["law-lib"] = EBMBD(num_samples=n, num_steps=s, barrier=AdaptiveBarrier(law_floor=2.0))
+    for phi in (0.02, 0.05, 0.1, 0.2, 0.3):  # the gated floor is the library's law_floor option
+        gated = AdaptiveBarrier(law_floor=2.0, law_gate=phi)
+        table[f"law-b2-floor-gate{phi:g}"] = EBMBD(num_samples=n, num_steps=s, barrier=gated)
+    return table
+
+
+SIZE_2D = {"num_samples": 350, "num_steps": 100}
+
+
+def table_2d(names: list[str]) -> dict:
+    """The default and each named ``law-*`` configuration's barrier at the 2D budget, 350 x 100."""
+    laws = configs()
+    table = {"default": EBMBD(**SIZE_2D)}
+    table.update({n: EBMBD(**SIZE_2D, barrier=laws[n].barrier) for n in names if n.startswith("law-")})
     return table
 
 
@@ -147,13 +146,9 @@ def families_2d(num_seeds: int, names: list[str], families: str = "") -> None:
     """The default and the named ``law-*`` variants on the 2D families' first tune seeds."""
     import default_probe
 
-    import ebmbd
     from ebmbd.envs import families as F
 
-    size = {"num_samples": 350, "num_steps": 100}
-    laws = configs()
-    table = {"default": ebmbd.EBMBD(**size)}
-    table.update({n: ebmbd.EBMBD(**size, barrier=laws[n].barrier) for n in names if n.startswith("law-")})
+    table = table_2d(names)
     fams = families or ",".join(F.family_names(scale_variants=False, blackbox=False))
     default_probe.report_missed(fams, num_seeds, table, ",".join(table))
 
@@ -163,7 +158,7 @@ def first_feasible(num_seeds: int, families: str) -> None:
     import ebmbd
     from ebmbd.envs import families as F
 
-    method = ebmbd.EBMBD(num_samples=350, num_steps=100)
+    method = ebmbd.EBMBD(**SIZE_2D)
     for fam in (families or ",".join(F.family_names(scale_variants=False, blackbox=False))).split(","):
         tasks = [F.make_task(fam, s) for s in F.split_seeds("tune", num_seeds)]
         fr = np.array(
@@ -184,15 +179,11 @@ def trace_2d(family: str, seed: int, names: list[str]) -> None:
     import ebmbd
     from ebmbd.envs import families as F
 
-    size = {"num_samples": 350, "num_steps": 100}
-    laws = configs()
-    table = {"default": ebmbd.EBMBD(**size)}
-    table.update({n: ebmbd.EBMBD(**size, barrier=laws[n].barrier) for n in names if n.startswith("law-")})
     task = F.make_task(family, seed)
-    for name, method in table.items():
+    for name, method in table_2d(names).items():
         h = ebmbd.solve(task.problem, method, seed, diagnostics=True).history
         print(f"{family} seed {seed}, {name}")
-        for k in [*range(0, size["num_steps"], 6), size["num_steps"] - 1]:
+        for k in [*range(0, method.num_steps, 6), method.num_steps - 1]:
             end = np.asarray(task.problem.outputs(np.asarray(h.iterates)[k])["states"])[-1, :2]
             print(
                 f"   step {k:3d}  alive {h.alive_fraction[k]:.2f}  feasible {h.feasible_fraction[k]:.2f}  "
@@ -206,12 +197,8 @@ def table1(num_seeds: int, names: list[str]) -> None:
     import ebmbd
     from ebmbd.envs import obstacles2d
 
-    size = {"num_samples": 350, "num_steps": 100}
-    laws = configs()
-    table = {"default": ebmbd.EBMBD(**size)}
-    table.update({n: ebmbd.EBMBD(**size, barrier=laws[n].barrier) for n in names if n.startswith("law-")})
     problem = obstacles2d.problem()
-    for name, m in table.items():
+    for name, m in table_2d(names).items():
         r = ebmbd.solve_batch(problem, m, seeds=range(num_seeds))
         fd = obstacles2d.final_distance(r.states)
         print(
