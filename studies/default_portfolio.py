@@ -35,7 +35,7 @@ class PortfolioEBMBD(ebmbd.EBMBD):
         if len(self.chain_correlation) != self.chains:
             raise ValueError("chain_correlation needs one length per chain")
 
-    def draw_noise(self, key, shape):
+    def draw_noise(self, key, shape, fraction=()):
         z = MBD.draw_noise(self, key, shape)
         m = shape[0] // self.chains
         chain = jnp.arange(shape[0]) // m

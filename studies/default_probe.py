@@ -56,6 +56,8 @@ def configs(n: int, s: int) -> dict:
             f"default-smooth{ell}-half": ebmbd.EBMBD(**size, noise_correlation=ell, correlated_fraction=0.5)
             for ell in (5.0, 10.0, 20.0)
         },
+        # the share of smooth samples set by their weight (studies/default_adaptive_mix.py)
+        "default-mix": ebmbd.EBMBD(**size, noise_correlation=10.0, correlated_fraction="adaptive"),
         "mbd": ebmbd.MBD(**size),
         "paper": ebmbd.EBMBD(**size, **paper),
         "adaptive": ebmbd.EBMBD(**size, temperature=0.01, barrier=A()),
@@ -112,11 +114,14 @@ def outcomes(tasks: list, method) -> tuple:
     return np.array(feas), np.array(arr), np.array(fd), status, time.time() - t0
 
 
-def report_missed(families: str, seeds: int, cfg: dict, names: str) -> None:
+def report_missed(
+    families: str, seeds: int, cfg: dict, names: str, split: str = "tune", skip: int = 0
+) -> None:
     """For each family (comma-separated) and configuration name: feasible %, arrived %, mean
-    final distance and the tune seeds missed, one line each."""
+    final distance and the seeds missed, one line each. The seeds are ``split``'s seeds after its
+    first ``skip`` (``split="test", skip=60``: test seeds 121, 123, ...)."""
     for fam in families.split(","):
-        tasks = [F.make_task(fam, s) for s in F.split_seeds("tune", seeds)]
+        tasks = [F.make_task(fam, s) for s in F.split_seeds(split, skip + seeds)[skip:]]
         for name in names.split(","):
             feas, arr, d, _, seconds = outcomes(tasks, cfg[name])
             missed = [t.seed for t, ok in zip(tasks, arr, strict=True) if not ok]

@@ -101,6 +101,14 @@ def configs() -> dict:
         "default-floor1": ebmbd.EBMBD(
             num_samples=SAMPLES, num_steps=STEPS, barrier=ebmbd.AdaptiveBarrier(spread_floor=1.0)
         ),
+        # half the samples with noise smoothed over 10 steps (the suite's eb-mbd-smooth-half)
+        "default-smooth-half": ebmbd.EBMBD(
+            num_samples=SAMPLES, num_steps=STEPS, noise_correlation=10.0, correlated_fraction=0.5
+        ),
+        # the share of smooth samples set by their weight (the suite's eb-mbd-mix)
+        "default-mix": ebmbd.EBMBD(
+            num_samples=SAMPLES, num_steps=STEPS, noise_correlation=10.0, correlated_fraction="adaptive"
+        ),
     }
 
 

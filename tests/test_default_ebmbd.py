@@ -61,6 +61,9 @@ def test_noise_mixture_options():
     assert (m.noise_correlation, m.correlated_fraction) == (0.0, 1.0)  # the default: white noise
     with pytest.raises(ValueError, match="correlated_fraction"):
         ebmbd.EBMBD(correlated_fraction=1.5)
+    assert (
+        ebmbd.EBMBD(noise_correlation=10.0, correlated_fraction="adaptive").correlated_fraction == "adaptive"
+    )
 
 
 def test_half_smooth_noise_smooths_every_other_sample():
@@ -86,6 +89,87 @@ def test_half_smooth_noise_smooths_every_other_sample():
     np.testing.assert_array_equal(
         np.asarray(m.draw_noise(key, (6, 5))), np.asarray(standard_normal(key, (6, 5), m.noise))
     )
+
+
+def test_adaptive_noise_mixture_is_validated():
+    with pytest.raises(ValueError, match="noise_correlation > 0"):
+        ebmbd.EBMBD(correlated_fraction="adaptive")
+    with pytest.raises(ValueError, match="chains=1"):
+        ebmbd.EBMBD(num_samples=8, noise_correlation=10.0, correlated_fraction="adaptive", chains=2)
+    for bad in ("adaptve", True, -0.1):
+        with pytest.raises((ValueError, TypeError), match="correlated_fraction"):
+            ebmbd.EBMBD(noise_correlation=10.0, correlated_fraction=bad)
+
+
+def test_adaptive_fraction_moves_towards_the_smooth_samples_weight():
+    """f' = clip((1 - r) f + r Σ_{smooth} w, f_min, 1 - f_min), closed form; no alive sample: f kept."""
+    import jax
+
+    from ebmbd.methods.mbd import MIX_MIN, MIX_RATE, MIX_START, smooth_rows
+
+    m = ebmbd.EBMBD(num_samples=8, num_steps=4, noise_correlation=10.0, correlated_fraction="adaptive")
+    state = m.init((30, 2), jax.random.PRNGKey(0))
+    assert float(state.fraction) == MIX_START
+    smooth = np.asarray(smooth_rows(8, jnp.float32(0.5)))
+    np.testing.assert_array_equal(smooth, [False, True] * 4)  # every other sample at f = 0.5
+    alive = jnp.ones(8, bool)
+    for share in (0.0, 0.3, 1.0):
+        w = jnp.asarray(np.where(smooth, share / 4, (1 - share) / 4), jnp.float32)
+        f = float(m.next_fraction(state, w, alive))
+        expect = np.clip((1 - MIX_RATE) * MIX_START + MIX_RATE * share, MIX_MIN, 1 - MIX_MIN)
+        assert f == pytest.approx(expect, abs=1e-6)
+    f = state.fraction
+    for _ in range(20):  # the smooth samples carry every weight: f rises to 1 - f_min and stays
+        rows = smooth_rows(8, f)
+        f = m.next_fraction(state._replace(fraction=f), rows / jnp.sum(rows), alive)
+    assert float(f) == pytest.approx(1 - MIX_MIN, abs=1e-6)
+    assert float(m.next_fraction(state, jnp.full(8, 0.125), jnp.zeros(8, bool))) == MIX_START
+
+
+def test_adaptive_mixture_draws_the_state_share_of_smooth_rows():
+    """With f = 0.25 in the state every fourth sample (3, 7, ...) is smoothed, the others white."""
+    import jax
+
+    from ebmbd.methods.mbd import correlated
+
+    m = ebmbd.EBMBD(num_samples=8, num_steps=4, noise_correlation=10.0, correlated_fraction="adaptive")
+    key = jax.random.PRNGKey(5)
+    eps = np.asarray(m.draw_noise(key, (8, 30, 2), jnp.float32(0.25)))
+    z = ebmbd.MBD(num_samples=8, num_steps=4, noise=m.noise).draw_noise(key, (8, 30, 2))
+    smooth = np.asarray(correlated(z, 10.0))
+    rows = np.array([3, 7])
+    np.testing.assert_array_equal(eps[rows], smooth[rows])
+    np.testing.assert_array_equal(np.delete(eps, rows, axis=0), np.delete(np.asarray(z), rows, axis=0))
+
+
+def test_adaptive_mixture_solves_and_keeps_the_fraction_in_range():
+    import jax
+
+    from ebmbd.envs import obstacles2d
+    from ebmbd.methods.mbd import MIX_MIN
+    from ebmbd.solver import step_fn
+
+    m = ebmbd.EBMBD(num_samples=16, num_steps=6, noise_correlation=10.0, correlated_fraction="adaptive")
+    r = ebmbd.solve(obstacles2d.problem(), m, seed=0)
+    assert r.decision.shape == tuple(obstacles2d.problem().decision_shape)
+    assert np.all(np.isfinite(r.decision))
+    problem = obstacles2d.problem()
+    shape = tuple(problem.decision_shape)
+    body = step_fn(problem, m, 0)
+    init = (
+        m.init(shape, jax.random.PRNGKey(1)),
+        jax.random.PRNGKey(2),
+        jnp.float32(jnp.inf),
+        jnp.zeros(shape),
+    )
+
+    def one(carry, k):
+        carry = body(carry, k)[0]
+        return carry, carry[0].fraction
+
+    fractions = jax.lax.scan(one, init, jnp.arange(6))[1]
+    assert np.all((np.asarray(fractions) >= MIX_MIN - 1e-6) & (np.asarray(fractions) <= 1 - MIX_MIN + 1e-6))
+    assert len(set(np.round(np.asarray(fractions), 6))) > 1  # the share moves with the weights
 
 
 def test_spread_temperature_weights_are_scale_free():

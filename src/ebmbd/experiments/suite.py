@@ -38,7 +38,13 @@ METHODS = ("mbd", "eb-mbd-paper", "eb-mbd", "mppi", "cem")
 #: Reference solvers, run only when named in ``--methods``: they enter "cost / best".
 REFERENCES = ("shooting-nlp", "eb-mbd-10x")
 #: Measured candidates for the default, run only when named in ``--methods``.
-CANDIDATES = ("eb-mbd-smooth-half", "eb-mbd-binding", "eb-mbd-floor-linear", "eb-mbd-law-floor")
+CANDIDATES = (
+    "eb-mbd-smooth-half",
+    "eb-mbd-binding",
+    "eb-mbd-floor-linear",
+    "eb-mbd-law-floor",
+    "eb-mbd-mix",
+)
 LABELS = {
     "mbd": "MBD",
     "eb-mbd-paper": "EB-MBD (paper schedule)",
@@ -51,6 +57,7 @@ LABELS = {
     "eb-mbd-binding": "EB-MBD (calibrated where the constraint binds)",
     "eb-mbd-floor-linear": "EB-MBD (spread floor, linear close where the first samples are clear)",
     "eb-mbd-law-floor": "EB-MBD (the paper's offset law in sample units as a gated floor)",
+    "eb-mbd-mix": "EB-MBD (white and smooth noise, the share set by the weights)",
 }
 
 
@@ -83,6 +90,8 @@ def methods(num_samples: int, num_steps: int) -> dict:
         "eb-mbd-floor-linear": EBMBD(**size, barrier=AdaptiveBarrier(spread_floor=1.0, linear_close="floor")),
         # the offset never below 2 sigma_g (1 - p^0.3) while >= 20 % of the samples are feasible
         "eb-mbd-law-floor": EBMBD(**size, barrier=AdaptiveBarrier(law_floor=2.0)),
+        # white and smooth (10-step) noise, the share of smooth samples following their weight
+        "eb-mbd-mix": EBMBD(**size, noise_correlation=10.0, correlated_fraction="adaptive"),
     }
 
 

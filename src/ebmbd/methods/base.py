@@ -94,7 +94,8 @@ def _check_fields(method) -> None:
     for f in dataclasses.fields(method):
         value = getattr(method, f.name)
         is_float = isinstance(f.default, float) or "float" in str(f.type)
-        named_option = isinstance(value, str) and "str" in str(f.type)  # e.g. temperature="auto"
+        # e.g. temperature="auto", correlated_fraction="adaptive"
+        named_option = isinstance(value, str) and ("str" in str(f.type) or "Literal" in str(f.type))
         if is_float and not named_option and not (value is None and f.default is None):
             real_number(f.name, value)
     try:

@@ -50,11 +50,14 @@ TEMPERATURE_RULES = ("spread", "auto", "cost-spread", "ess")
 
 class MBDState(NamedTuple):
     """``x`` the iterate (*shape), or (C, *shape) with C > 1 chains; ``barrier`` the barrier's
-    state (one per chain); ``chain`` the index of the chain returned (``()`` with one chain)."""
+    state (one per chain); ``chain`` the index of the chain returned (``()`` with one chain);
+    ``fraction`` the share f of smooth-noise samples with ``correlated_fraction="adaptive"``
+    (``()`` otherwise)."""
 
     x: jnp.ndarray
     barrier: Any = ()
     chain: Any = ()
+    fraction: Any = ()
 
 
 def boltzmann_weights(j_hat: jnp.ndarray, temperature) -> jnp.ndarray:
@@ -128,11 +131,12 @@ class MBD(Method):
 
     def sample(self, state: MBDState, k: jax.Array, key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
         ab = step_alpha_bar(self.schedule, k)
-        noise = self.draw_noise(key, (self.num_samples, *shape))
+        noise = self.draw_noise(key, (self.num_samples, *shape), state.fraction)
         return state.x / jnp.sqrt(ab) + self.sampling_std(k) * noise
 
-    def draw_noise(self, key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
-        """The standard-normal perturbations ε of the samples, ``shape`` (N, *decision_shape)."""
+    def draw_noise(self, key: jax.Array, shape: tuple[int, ...], fraction: Any = ()) -> jax.Array:
+        """The standard-normal perturbations ε of the samples, ``shape`` (N, *decision_shape);
+        ``fraction`` is the state's share of smooth-noise samples (``()``: none in the state)."""
         return standard_normal(key, shape, self.noise)
 
     def weights(self, state: MBDState, k: jax.Array, evaluation: Evaluation, j_hat: jax.Array) -> jax.Array:
@@ -174,7 +178,12 @@ class MBD(Method):
         if barrier is not None:
             bstate = barrier.update(bstate, k, self.num_steps, evaluation.constraints, jnp.mean(alive))
         ab = step_alpha_bar(self.schedule, k)
-        return MBDState(jnp.sqrt(ab) * mean, bstate), alive
+        fraction = self.next_fraction(state, weights, alive)
+        return MBDState(jnp.sqrt(ab) * mean, bstate, fraction=fraction), alive
+
+    def next_fraction(self, state: MBDState, weights: jax.Array, alive: jax.Array) -> Any:
+        """The next step's share of smooth-noise samples; the state's own (``()``) here."""
+        return state.fraction
 
     def post_mean(self, state: MBDState, k: jax.Array, mean: jax.Array, problem: Any) -> jax.Array:
         """Hook on the weighted mean x̄_s before the DDPM update; identity here."""
@@ -291,6 +300,19 @@ def correlated(z: jnp.ndarray, length: float) -> jnp.ndarray:
     return jnp.einsum("tj,nj...->nt...", k, z)
 
 
+def smooth_rows(n: int, fraction) -> jnp.ndarray:
+    """(n,) bool, the samples whose noise is smoothed: every 1/f-th, spread evenly over the batch
+    (so each chain gets its share); f = ``fraction``, a number or a traced scalar."""
+    i = jnp.arange(n)
+    return jnp.floor((i + 1) * fraction) > jnp.floor(i * fraction)
+
+
+#: ``correlated_fraction="adaptive"``: the share f of smooth-noise samples starts at MIX_START and
+#: after each step moves by MIX_RATE towards the share of the step's weight those samples carry,
+#: clipped to [MIX_MIN, 1 - MIX_MIN] (chosen on the suite's tune seeds, docs/suite.md).
+MIX_START, MIX_RATE, MIX_MIN = 0.5, 0.5, 0.1
+
+
 @dataclass(frozen=True)
 class EBMBD(MBD):
     """Emerging-Barrier MBD (paper Algorithm 1): MBD on Ĵ = J + b(x, s).
@@ -342,7 +364,12 @@ class EBMBD(MBD):
             ℓ > 0 (every 1/f-th sample; the others white). Smooth noise bends a whole
             stretch of the trajectory, white noise single steps; the weights choose between
             the two kinds each step (measured in ``docs/suite.md``: it finds side gaps in a
-            wall, and loses arrival on other families).
+            wall, and loses arrival on other families). ``"adaptive"``: f is part of the
+            state and follows what the samples show, f <- clip((1 - r) f + r Σ_{i smooth} w_i,
+            f_min, 1 - f_min) after each step (w the step's weights; the cross-entropy update of
+            a two-component mixture's proportion, damped by r = ``MIX_RATE`` and clipped by
+            f_min = ``MIX_MIN`` so that neither kind disappears; f₀ = ``MIX_START``; a step
+            with no alive sample leaves f as it is). Needs ℓ > 0 and ``chains=1``.
         chains: C > 1 runs C independent reverse processes on N / C samples each (restarts
             within the budget: each chain its own weights and barrier schedule); the plan
             returned is the chain whose feasible samples of the last step reach the lowest
@@ -361,7 +388,7 @@ class EBMBD(MBD):
     restore: bool = False
     safeguard: bool = False
     noise_correlation: float = 0.0
-    correlated_fraction: float = 1.0
+    correlated_fraction: float | Literal["adaptive"] = 1.0
     chains: int = 1
     noise: Generator | None = None
 
@@ -386,9 +413,15 @@ class EBMBD(MBD):
         for nm in ("restore", "safeguard"):
             if not isinstance(getattr(self, nm), bool):
                 raise TypeError(f"{nm} must be True or False, got {getattr(self, nm)!r}")
-        if not 0 <= self.correlated_fraction <= 1:
+        adaptive = self.correlated_fraction == "adaptive"
+        if not adaptive and not (
+            isinstance(self.correlated_fraction, int | float)
+            and not isinstance(self.correlated_fraction, bool)
+            and 0 <= self.correlated_fraction <= 1
+        ):
             raise ValueError(
-                f"correlated_fraction must be in [0, 1], got {self.correlated_fraction}; a fraction"
+                f"correlated_fraction must be in [0, 1] or 'adaptive', got {self.correlated_fraction!r}; "
+                "a fraction"
             )
         if not (isinstance(self.noise_correlation, int | float) and self.noise_correlation >= 0):
             raise ValueError(f"noise_correlation must be a number >= 0, got {self.noise_correlation!r}")
@@ -398,6 +431,16 @@ class EBMBD(MBD):
                 f"got {type(self.barrier).__name__}"
             )
         positive_int("chains", self.chains)
+        if adaptive and not self.noise_correlation > 0:
+            raise ValueError(
+                "correlated_fraction='adaptive' mixes white and smooth noise, so it needs "
+                f"noise_correlation > 0 (got {self.noise_correlation}); e.g. noise_correlation=10.0"
+            )
+        if adaptive and self.chains > 1:
+            raise ValueError(
+                f"correlated_fraction='adaptive' runs one reverse process; got chains={self.chains}. "
+                "Use chains=1, or a number for correlated_fraction"
+            )
         if self.num_samples % self.chains:
             fit = self.chains * max(1, self.num_samples // self.chains)
             raise ValueError(
@@ -416,7 +459,10 @@ class EBMBD(MBD):
 
     def init(self, shape: tuple[int, ...], key: jax.Array) -> MBDState:
         if self.chains == 1:
-            return super().init(shape, key)
+            state = super().init(shape, key)
+            if self.correlated_fraction == "adaptive":
+                state = state._replace(fraction=jnp.float32(MIX_START))
+            return state
         c = self.chains
         bstate = jax.tree.map(
             lambda v: jnp.broadcast_to(v, (c, *jnp.shape(v))), self.barrier.init_state(self.num_steps)
@@ -490,15 +536,28 @@ class EBMBD(MBD):
     def barrier_schedule(self) -> Barrier:
         return self.barrier
 
-    def draw_noise(self, key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
+    def draw_noise(self, key: jax.Array, shape: tuple[int, ...], fraction: Any = ()) -> jax.Array:
         z = super().draw_noise(key, shape)
         smooth = correlated(z, float(self.noise_correlation))
-        if self.correlated_fraction >= 1.0 or smooth is z:
+        f = self._fraction(fraction)
+        if smooth is z or (isinstance(f, float) and f >= 1.0):
             return smooth
-        # every 1/f-th sample smoothed, the others white (spread evenly, so each chain gets its share)
-        i = jnp.arange(shape[0])
-        pick = jnp.floor((i + 1) * self.correlated_fraction) > jnp.floor(i * self.correlated_fraction)
+        pick = smooth_rows(shape[0], f)
         return jnp.where(pick.reshape(-1, *([1] * (z.ndim - 1))), smooth, z)
+
+    def _fraction(self, fraction: Any):
+        """The share of smooth samples in force: the state's with ``"adaptive"``, else the field."""
+        if self.correlated_fraction != "adaptive":
+            return float(self.correlated_fraction)
+        return MIX_START if isinstance(fraction, tuple) else fraction
+
+    def next_fraction(self, state: MBDState, weights: jax.Array, alive: jax.Array) -> Any:
+        if self.correlated_fraction != "adaptive":
+            return state.fraction
+        share = jnp.sum(jnp.where(smooth_rows(weights.shape[0], state.fraction), weights, 0.0))
+        share = jnp.where(jnp.any(alive), share, state.fraction)  # no alive sample: no evidence
+        f = (1.0 - MIX_RATE) * state.fraction + MIX_RATE * share
+        return jnp.clip(f, MIX_MIN, 1.0 - MIX_MIN).astype(jnp.float32)
 
     def dead_threshold(self, state: MBDState, k: jax.Array) -> jax.Array | None:
         """-c_s when the barrier's schedule does not read the samples (``Barrier.update`` not
