@@ -106,6 +106,12 @@ class SpreadLawBarrier(AdaptiveBarrier):
         )
 
 
+#: ``--mix``: every configuration built here also draws white and smooth noise in a share the
+#: weights set (the suite's ``eb-mbd-mix``), so the law and the noise mixture can be combined.
+MIX = {"noise_correlation": 10.0, "correlated_fraction": "adaptive"}
+EXTRA: dict = {}
+
+
 def configs() -> dict:
     n, s = uvms_default.SAMPLES, uvms_default.STEPS
     variants = {f"law-b{b:g}": {"beta": b} for b in (0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0)}
@@ -122,12 +128,12 @@ def configs() -> dict:
     variants["law-b2-max-all"] = {"beta": 2.0, "everywhere": True, "scale_at_least_c_max": True}
     variants.update({f"law-b{b:g}-all": {"beta": b, "everywhere": True} for b in (1.0, 2.0, 3.0)})
     table = {
-        name: EBMBD(num_samples=n, num_steps=s, barrier=SpreadLawBarrier(**kw))
+        name: EBMBD(num_samples=n, num_steps=s, barrier=SpreadLawBarrier(**kw), **EXTRA)
         for name, kw in variants.items()
     }
     for phi in (0.02, 0.05, 0.1, 0.2, 0.3):  # the gated floor is the library's law_floor option
         gated = AdaptiveBarrier(law_floor=2.0, law_gate=phi)
-        table[f"law-b2-floor-gate{phi:g}"] = EBMBD(num_samples=n, num_steps=s, barrier=gated)
+        table[f"law-b2-floor-gate{phi:g}"] = EBMBD(num_samples=n, num_steps=s, barrier=gated, **EXTRA)
     return table
 
 
@@ -137,8 +143,10 @@ SIZE_2D = {"num_samples": 350, "num_steps": 100}
 def table_2d(names: list[str]) -> dict:
     """The default and each named ``law-*`` configuration's barrier at the 2D budget, 350 x 100."""
     laws = configs()
-    table = {"default": EBMBD(**SIZE_2D)}
-    table.update({n: EBMBD(**SIZE_2D, barrier=laws[n].barrier) for n in names if n.startswith("law-")})
+    table = {"default": EBMBD(**SIZE_2D, **EXTRA)}
+    table.update(
+        {n: EBMBD(**SIZE_2D, barrier=laws[n].barrier, **EXTRA) for n in names if n.startswith("law-")}
+    )
     return table
 
 
@@ -228,7 +236,10 @@ def main() -> None:
         "--trace-2d", type=int, default=None, metavar="SEED", help="one task of the first --families, traced"
     )
     p.add_argument("--table1", type=int, default=0, metavar="N", help="Table I's task, seeds 0..N-1")
+    p.add_argument("--mix", action="store_true", help="every law-* config (and the 2D default) as eb-mbd-mix")
     a = p.parse_args()
+    if a.mix:
+        EXTRA.update(MIX)
     if a.trace_2d is not None:
         trace_2d(a.families.split(",")[0], a.trace_2d, a.configs.split(","))
         return
