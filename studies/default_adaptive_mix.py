@@ -73,9 +73,10 @@ def main() -> None:
         "--baselines", default="default,half", help="of default, half (ℓ = 10, f = 0.5), library (eb-mbd-mix)"
     )
     p.add_argument("--split", choices=("tune", "test"), default="tune")
+    p.add_argument("--samples", type=int, default=350, help="N of every configuration (350: the suite's)")
     p.add_argument("--skip", type=int, default=0, help="leave out the split's first SKIP seeds")
     a = p.parse_args()
-    size = {"num_samples": 350, "num_steps": 100}
+    size = {"num_samples": a.samples, "num_steps": 100}
     known = {
         "default": ebmbd.EBMBD(**size),
         "half": ebmbd.EBMBD(**size, noise_correlation=10.0, correlated_fraction=0.5),
