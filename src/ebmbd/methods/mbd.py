@@ -360,6 +360,9 @@ class EBMBD(MBD):
             it by the alive sample of largest weight (one extra evaluation per step).
         noise_correlation: ℓ > 0 smooths the sampling noise of trajectory decisions
             along the horizon with a Gaussian kernel of ℓ steps (unit variance per entry).
+            Deviation from the paper: smoothed samples come from N(x_s/√ᾱ, σ_s² K Kᵀ), not the
+            isotropic Gaussian of eq. (5), so the weighted mean is a Monte-Carlo estimate under
+            that (or, with a fraction, the mixed) proposal.
         correlated_fraction: the fraction f of the samples whose noise is smoothed when
             ℓ > 0 (every 1/f-th sample; the others white). Smooth noise bends a whole
             stretch of the trajectory, white noise single steps; the weights choose between
@@ -369,7 +372,9 @@ class EBMBD(MBD):
             f_min, 1 - f_min) after each step (w the step's weights; the cross-entropy update of
             a two-component mixture's proportion, damped by r = ``MIX_RATE`` and clipped by
             f_min = ``MIX_MIN`` so that neither kind disappears; f₀ = ``MIX_START``; a step
-            with no alive sample leaves f as it is). Needs ℓ > 0 and ``chains=1``.
+            with no alive sample leaves f as it is). Needs ℓ > 0 and ``chains=1``. With ℓ = 10
+            it arrives more often than white noise alone on the suite's test seeds and keeps UVMS
+            where a fixed half loses it (``docs/suite.md``, the suite's ``eb-mbd-mix``).
         chains: C > 1 runs C independent reverse processes on N / C samples each (restarts
             within the budget: each chain its own weights and barrier schedule); the plan
             returned is the chain whose feasible samples of the last step reach the lowest
