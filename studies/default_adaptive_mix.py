@@ -31,12 +31,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import jax
-import jax.numpy as jnp
-
 import ebmbd
 from ebmbd.envs import families as F
-from ebmbd.methods.mbd import EBMBD, MBDState, smooth_rows
+from ebmbd.experiments import suite
+from ebmbd.methods.mbd import EBMBD
 
 sys.path.insert(0, str(Path(__file__).parent))
 import default_probe  # noqa: E402
@@ -54,14 +52,8 @@ class AdaptiveMix(EBMBD):
     mix_rate: float = 0.5
     mix_min: float = 0.1
 
-    def init(self, shape: tuple[int, ...], key: jax.Array) -> MBDState:
-        return super().init(shape, key)._replace(fraction=jnp.float32(self.mix_start))
-
-    def next_fraction(self, state: MBDState, weights: jax.Array, alive: jax.Array) -> jax.Array:
-        share = jnp.sum(jnp.where(smooth_rows(weights.shape[0], state.fraction), weights, 0.0))
-        share = jnp.where(jnp.any(alive), share, state.fraction)
-        f = (1.0 - self.mix_rate) * state.fraction + self.mix_rate * share
-        return jnp.clip(f, self.mix_min, 1.0 - self.mix_min).astype(jnp.float32)
+    def mixture_constants(self) -> tuple[float, float, float]:
+        return self.mix_start, self.mix_rate, self.mix_min
 
 
 def main() -> None:
@@ -80,7 +72,7 @@ def main() -> None:
     known = {
         "default": ebmbd.EBMBD(**size),
         "half": ebmbd.EBMBD(**size, noise_correlation=10.0, correlated_fraction=0.5),
-        "library": ebmbd.EBMBD(**size, noise_correlation=10.0, correlated_fraction="adaptive"),
+        "library": suite.methods(a.samples, 100)["eb-mbd-mix"],
     }
     table = {name: known[name] for name in a.baselines.split(",") if name}
     for spec in filter(None, a.configs.split(",")):

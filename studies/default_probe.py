@@ -57,7 +57,7 @@ def configs(n: int, s: int) -> dict:
             for ell in (5.0, 10.0, 20.0)
         },
         # the share of smooth samples set by their weight (studies/default_adaptive_mix.py)
-        "default-mix": ebmbd.EBMBD(**size, noise_correlation=10.0, correlated_fraction="adaptive"),
+        "default-mix": suite.methods(n, s)["eb-mbd-mix"],
         "mbd": ebmbd.MBD(**size),
         "paper": ebmbd.EBMBD(**size, **paper),
         "adaptive": ebmbd.EBMBD(**size, temperature=0.01, barrier=A()),

@@ -47,8 +47,8 @@ import numpy as np
 import ebmbd
 from ebmbd import presets
 from ebmbd.envs import uvms
+from ebmbd.experiments import suite
 from ebmbd.experiments.common import wilson_interval
-from ebmbd.experiments.suite import with_noise
 from ebmbd.noise import GENERATORS
 
 SAMPLES, STEPS = presets.UVMS_BUDGET["num_samples"], presets.UVMS_BUDGET["num_steps"]
@@ -106,9 +106,7 @@ def configs() -> dict:
             num_samples=SAMPLES, num_steps=STEPS, noise_correlation=10.0, correlated_fraction=0.5
         ),
         # the share of smooth samples set by their weight (the suite's eb-mbd-mix)
-        "default-mix": ebmbd.EBMBD(
-            num_samples=SAMPLES, num_steps=STEPS, noise_correlation=10.0, correlated_fraction="adaptive"
-        ),
+        "default-mix": suite.methods(SAMPLES, STEPS)["eb-mbd-mix"],
     }
 
 
@@ -134,7 +132,7 @@ def main() -> None:
     seeds = range(lo, hi)
     table = configs()
     if a.noise is not None:
-        table = {k: with_noise(m, a.noise) for k, m in table.items()}
+        table = {k: suite.with_noise(m, a.noise) for k, m in table.items()}
     names = a.configs.split(",")
     unknown = [n for n in names if n not in table]
     if unknown:

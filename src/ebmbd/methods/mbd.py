@@ -466,7 +466,7 @@ class EBMBD(MBD):
         if self.chains == 1:
             state = super().init(shape, key)
             if self.correlated_fraction == "adaptive":
-                state = state._replace(fraction=jnp.float32(MIX_START))
+                state = state._replace(fraction=jnp.float32(self.mixture_constants()[0]))
             return state
         c = self.chains
         bstate = jax.tree.map(
@@ -554,15 +554,20 @@ class EBMBD(MBD):
         """The share of smooth samples in force: the state's with ``"adaptive"``, else the field."""
         if self.correlated_fraction != "adaptive":
             return float(self.correlated_fraction)
-        return MIX_START if isinstance(fraction, tuple) else fraction
+        return self.mixture_constants()[0] if isinstance(fraction, tuple) else fraction
+
+    def mixture_constants(self) -> tuple[float, float, float]:
+        """(f₀, r, f_min) of ``correlated_fraction="adaptive"``: ``MIX_START, MIX_RATE, MIX_MIN``."""
+        return MIX_START, MIX_RATE, MIX_MIN
 
     def next_fraction(self, state: MBDState, weights: jax.Array, alive: jax.Array) -> Any:
         if self.correlated_fraction != "adaptive":
             return state.fraction
+        _, rate, low = self.mixture_constants()
         share = jnp.sum(jnp.where(smooth_rows(weights.shape[0], state.fraction), weights, 0.0))
         share = jnp.where(jnp.any(alive), share, state.fraction)  # no alive sample: no evidence
-        f = (1.0 - MIX_RATE) * state.fraction + MIX_RATE * share
-        return jnp.clip(f, MIX_MIN, 1.0 - MIX_MIN).astype(jnp.float32)
+        f = (1.0 - rate) * state.fraction + rate * share
+        return jnp.clip(f, low, 1.0 - low).astype(jnp.float32)
 
     def dead_threshold(self, state: MBDState, k: jax.Array) -> jax.Array | None:
         """-c_s when the barrier's schedule does not read the samples (``Barrier.update`` not
