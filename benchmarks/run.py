@@ -7,8 +7,9 @@ Prints a table and writes JSON with:
   per trajectory after compilation (the best of 3 batches), sampled trajectories (samples) and
   simulated steps per second, for the exact circle geometry and the
   certified SDF grid; the paper's configuration with its threefry noise and with
-  ``noise="hash"`` (``ebmbd.noise``), the default with its hash noise and with
-  ``noise="threefry"``; their ratios, and the Table I quality figures of each;
+  ``noise="hash"`` (``ebmbd.noise``), the default with its hash noise, with
+  ``noise="threefry"`` and with white noise only (``noise_correlation=0.0``); their ratios,
+  and the Table I quality figures of each;
 * a profile of one reverse step at the same batch size: sampling (RNG),
   rollout, constraint distance, softmax and weighting, and the remainder
   (loop and Python overhead), each timed as its own jitted function;
@@ -73,6 +74,11 @@ def bench_2d(out: dict) -> None:
             "exact circles, the default EBMBD, noise='threefry'",
             obstacles2d.problem(),
             dataclasses.replace(default, noise="threefry"),
+        ),
+        (
+            "exact circles, the default EBMBD, white noise only",
+            obstacles2d.problem(),
+            dataclasses.replace(default, noise_correlation=0.0, correlated_fraction=1.0),
         ),
         ("SDF grid h=0.02", obstacles2d.problem(sdf_resolution=0.02), threefry),
         ("exact circles, noise='hash'", obstacles2d.problem(), fast),

@@ -3,15 +3,14 @@
 Times one step's noise draw, vmapped over ``--seeds`` seeds of N x H x d (Table I's 350 x 70 x 2
 by default), on one CPU device, best of ``--repeats``:
 
-* ``white``: the default's hash normals;
-* ``mixture (library)``: ``EBMBD(noise_correlation=10.0, correlated_fraction="adaptive")``'s draw at
-  f = 0.5: the white normals, every sample smoothed by the H x H unit-norm Gaussian kernel (ℓ = 10),
-  and the smooth rows selected;
-* ``Karhunen-Loeve r``: a draw with the same covariance to truncation, not in the library: the
-  smooth rows are A w, w the first r normals of each sample along the horizon and A (H x r) the
-  kernel covariance's leading eigenvectors scaled by the square roots of their eigenvalues
-  (r = the count above 1e-6 of the largest eigenvalue), so a smooth row costs 2 H r
-  multiply-adds per coordinate instead of 2 H². Its largest relative variance error is printed.
+* ``white``: hash normals only (``EBMBD(noise_correlation=0.0)``);
+* ``mixture (library)``: the default ``EBMBD``'s draw at f = 0.5: the white normals, the smooth
+  rows drawn in Karhunen-Loeve form A w (``ebmbd.methods.mbd.correlated``: w the first r normals of
+  each sample along the horizon, A (H x r) the kernel covariance's leading eigenvectors scaled by
+  the square roots of their eigenvalues), and the smooth rows selected;
+* ``mixture, kernel K z``: the same mixture with every sample smoothed by the H x H unit-norm
+  Gaussian kernel itself (ℓ = 10; the same covariance, 2 H² instead of 2 H r multiply-adds per
+  coordinate). The largest difference of the two covariances is printed.
 
 Prints milliseconds per draw and the ratio to ``white``.
 """
@@ -27,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import ebmbd
-from ebmbd.methods.mbd import smooth_rows
+from ebmbd.methods.mbd import smooth_rows, smoothing_basis
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _timing import best_time  # noqa: E402
@@ -43,7 +42,7 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=30)
     a = p.parse_args()
     n, h, d = a.samples, a.horizon, a.dim
-    white = ebmbd.EBMBD(num_samples=n, num_steps=100)
+    white = ebmbd.EBMBD(num_samples=n, num_steps=100, noise_correlation=0.0)
     mix = ebmbd.EBMBD(
         num_samples=n, num_steps=100, noise_correlation=a.length, correlated_fraction="adaptive"
     )
@@ -53,26 +52,23 @@ def main() -> None:
     t = np.arange(h, dtype=np.float64)
     k = np.exp(-((t[:, None] - t[None, :]) ** 2) / (2.0 * a.length**2))
     k /= np.sqrt((k * k).sum(axis=1, keepdims=True))
-    lam, vec = np.linalg.eigh(k @ k.T)
-    lam, vec = lam[::-1], vec[:, ::-1]
-    r = int((lam > lam[0] * 1e-6).sum())
-    basis = vec[:, :r] * np.sqrt(lam[:r])
-    variance_error = float(np.max(np.abs((basis**2).sum(axis=1) - 1.0)))
-    a_kl = jnp.asarray(basis, jnp.float32)
+    basis = smoothing_basis(h, a.length)
+    covariance_error = float(np.max(np.abs(basis @ basis.T - k @ k.T)))
+    kernel = jnp.asarray(k, jnp.float32)
 
-    def kl(key, f):
+    def full_kernel(key, f):
         z = white.draw_noise(key, (n, h, d))
-        smooth = jnp.einsum("tr,nrd->ntd", a_kl, z[:, :r])
+        smooth = jnp.einsum("tj,njd->ntd", kernel, z)
         return jnp.where(smooth_rows(n, f)[:, None, None], smooth, z)
 
     draws = {
         "white": lambda key, f: white.draw_noise(key, (n, h, d)),
-        "mixture (library)": lambda key, f: mix.draw_noise(key, (n, h, d), f),
-        f"Karhunen-Loeve r = {r}": kl,
+        f"mixture (library, r = {basis.shape[1]})": lambda key, f: mix.draw_noise(key, (n, h, d), f),
+        "mixture, kernel K z": full_kernel,
     }
     print(
         f"noise draw, {a.seeds} seeds x {n} x {h} x {d}, {jax.devices()[0]}, best of {a.repeats}; "
-        f"Karhunen-Loeve largest relative variance error {variance_error:.1e}"
+        f"largest covariance difference, Karhunen-Loeve against K Kᵀ: {covariance_error:.1e}"
     )
     base = None
     for name, draw in draws.items():

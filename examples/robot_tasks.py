@@ -60,7 +60,7 @@ def main() -> None:
     ap.add_argument("--first-seed", type=int, default=0, help="solve seeds first..first+N-1")
     ap.add_argument("--samples", type=int, default=256)
     ap.add_argument("--steps", type=int, default=100)
-    ap.add_argument("--methods", default="eb-mbd,mbd", help="comma-separated: eb-mbd, mbd, eb-mbd-mix")
+    ap.add_argument("--methods", default="eb-mbd,mbd", help="comma-separated: eb-mbd, mbd, eb-mbd-white")
     ap.add_argument(
         "--ignore-obstacle", action="store_true", help="also solve MBD without the clearance entry"
     )
@@ -79,8 +79,8 @@ def main() -> None:
     methods = {
         "eb-mbd": ebmbd.EBMBD(**budget),
         "mbd": ebmbd.MBD(**budget),
-        # white and smooth noise in a share the weights set (the suite's candidate, docs/suite.md)
-        "eb-mbd-mix": ebmbd.EBMBD(**budget, noise_correlation=10.0, correlated_fraction="adaptive"),
+        # the default with white noise only (the suite's eb-mbd-white, docs/suite.md)
+        "eb-mbd-white": ebmbd.EBMBD(**budget, noise_correlation=0.0),
     }
     for name in [m.strip() for m in args.methods.split(",") if m.strip()]:
         t0 = time.perf_counter()

@@ -96,7 +96,7 @@ def plans(task: F.Task, weights: list[float], restarts: int):
     for label, problem, n, seed in searches:
         batched.setdefault((id(problem), n), (problem, n, []))[2].append((label, seed))
     for problem, n, runs in batched.values():
-        method = ebmbd.EBMBD(num_samples=n, num_steps=100)
+        method = ebmbd.EBMBD(num_samples=n, num_steps=100, noise_correlation=0.0)
         res = ebmbd.solve_batch(problem, method, seeds=[s for _, s in runs])
         for i, (label, _) in enumerate(runs):
             found.append((label, np.asarray(res.actions[i]) * task.problem.action_scale))

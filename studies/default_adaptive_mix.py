@@ -13,13 +13,14 @@ and kept inside [f_min, f_max] so that neither kind of noise disappears. Everyth
 default's (hash noise, spread temperature, AdaptiveBarrier). Configurations are named
 ``mix<ℓ>/<f₀>/<r>/<f_min>``, f_max = 1 - f_min; the measure is
 ``studies/default_probe.py``'s (tune seeds, 350 x 100, arrived = feasible and within 0.5).
-The library's ``EBMBD(noise_correlation=10.0, correlated_fraction="adaptive")`` (the suite's
-``eb-mbd-mix``; ``--baselines library``) is ``mix10/0.5/0.5/0.1``, plan for plan.
+The library's default ``EBMBD(noise_correlation=10.0, correlated_fraction="adaptive")``
+(``--baselines default``) is ``mix10/0.5/0.5/0.1``, plan for plan; ``--baselines white`` is the
+default with white noise only (the suite's ``eb-mbd-white``).
 
 Usage::
 
     python studies/default_adaptive_mix.py --seeds 40 --configs 10/0.5/0.5/0.1,10/0.5/0.2/0.02
-    python studies/default_adaptive_mix.py --split test --skip 60 --seeds 60 --baselines default \\
+    python studies/default_adaptive_mix.py --split test --skip 60 --seeds 60 --baselines white \\
         --configs 10/0.5/0.5/0.1   # test seeds 121, 123, ..., 239
 """
 
@@ -62,7 +63,9 @@ def main() -> None:
     p.add_argument("--configs", default="10/0.5/0.2/0.1", help="ℓ/f₀/r/f_min, comma-separated")
     p.add_argument("--families", default=",".join(F.family_names(scale_variants=False, blackbox=False)))
     p.add_argument(
-        "--baselines", default="default,half", help="of default, half (ℓ = 10, f = 0.5), library (eb-mbd-mix)"
+        "--baselines",
+        default="white,half",
+        help="of white (eb-mbd-white), half (ℓ = 10, f = 0.5), default (the library's, this mixture)",
     )
     p.add_argument("--split", choices=("tune", "test"), default="tune")
     p.add_argument("--samples", type=int, default=350, help="N of every configuration (350: the suite's)")
@@ -70,9 +73,9 @@ def main() -> None:
     a = p.parse_args()
     size = {"num_samples": a.samples, "num_steps": 100}
     known = {
-        "default": ebmbd.EBMBD(**size),
+        "white": suite.methods(a.samples, 100)["eb-mbd-white"],
         "half": ebmbd.EBMBD(**size, noise_correlation=10.0, correlated_fraction=0.5),
-        "library": suite.methods(a.samples, 100)["eb-mbd-mix"],
+        "default": ebmbd.EBMBD(**size),
     }
     table = {name: known[name] for name in a.baselines.split(",") if name}
     for spec in filter(None, a.configs.split(",")):

@@ -56,10 +56,12 @@ def main() -> None:
     p.add_argument("--families", default=",".join(F.family_names(scale_variants=False, blackbox=False)))
     a = p.parse_args()
     size = {"num_samples": 350, "num_steps": 100}
-    table = {"default": ebmbd.EBMBD(**size)}
+    table = {"default": ebmbd.EBMBD(**size, noise_correlation=0.0)}
     for spec in a.configs.split(","):
         lam0, lam1, power = (float(v) for v in spec.split("/"))
-        table[f"ann{spec}"] = AnnealedSpread(**size, lam_start=lam0, lam_end=lam1, power=power)
+        table[f"ann{spec}"] = AnnealedSpread(
+            **size, noise_correlation=0.0, lam_start=lam0, lam_end=lam1, power=power
+        )
     default_probe.report_missed(a.families, a.seeds, table, ",".join(table))
 
 

@@ -57,14 +57,20 @@ class FrontLoadedEBMBD(ebmbd.EBMBD):
 
 def configs() -> dict:
     return {
-        "default": ebmbd.EBMBD(num_samples=350, num_steps=100),
+        "default": ebmbd.EBMBD(num_samples=350, num_steps=100, noise_correlation=0.0),
         "front-a": FrontLoadedEBMBD(
-            num_samples=1400, num_steps=100, phases=((10, 1400), (10, 700), (80, 175))
+            num_samples=1400, num_steps=100, noise_correlation=0.0, phases=((10, 1400), (10, 700), (80, 175))
         ),
-        "front-b": FrontLoadedEBMBD(num_samples=700, num_steps=100, phases=((20, 700), (40, 350), (40, 175))),
-        "front-c": FrontLoadedEBMBD(num_samples=3500, num_steps=100, phases=((5, 3500), (95, 175))),
-        "front-d": FrontLoadedEBMBD(num_samples=1750, num_steps=100, phases=((10, 1750), (90, 175))),
-        "default-10x": ebmbd.EBMBD(num_samples=3500, num_steps=100),
+        "front-b": FrontLoadedEBMBD(
+            num_samples=700, num_steps=100, noise_correlation=0.0, phases=((20, 700), (40, 350), (40, 175))
+        ),
+        "front-c": FrontLoadedEBMBD(
+            num_samples=3500, num_steps=100, noise_correlation=0.0, phases=((5, 3500), (95, 175))
+        ),
+        "front-d": FrontLoadedEBMBD(
+            num_samples=1750, num_steps=100, noise_correlation=0.0, phases=((10, 1750), (90, 175))
+        ),
+        "default-10x": ebmbd.EBMBD(num_samples=3500, num_steps=100, noise_correlation=0.0),
     }
 
 

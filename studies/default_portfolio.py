@@ -50,7 +50,7 @@ class PortfolioEBMBD(ebmbd.EBMBD):
 def configs(n: int, s: int) -> dict:
     size = dict(num_samples=n, num_steps=s)
     return {
-        "default": ebmbd.EBMBD(**size),
+        "default": ebmbd.EBMBD(**size, noise_correlation=0.0),
         "chains2": ebmbd.EBMBD(**size, chains=2),
         **{
             f"port-w-s{ell:g}": PortfolioEBMBD(**size, chains=2, chain_correlation=(0.0, ell))

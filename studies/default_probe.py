@@ -29,10 +29,10 @@ def configs(n: int, s: int) -> dict:
     fwi = dict(fallback_window=1.0, output_rule="iterate")
     rules = {"fw": fw, "fwi": fwi}
 
-    def W(**kw):  # the default with one change (white noise named, as every such row was measured)
+    def W(**kw):  # the white-noise default with one change
         return ebmbd.EBMBD(**size, noise_correlation=0.0, **kw)
 
-    return {
+    table = {
         "default": ebmbd.EBMBD(**size),
         **{f"default-mu{mu}": W(barrier=A(mu=mu)) for mu in (0.1, 0.3, 3.0, 10.0)},
         **{f"default-mugain{g}": W(barrier=A(mu_gain=g)) for g in (0.1, 0.2)},
@@ -42,7 +42,7 @@ def configs(n: int, s: int) -> dict:
         **{f"default-chains{c}": W(chains=c) for c in (2, 5, 7, 10)},
         **{f"default-beta{b}": W(beta_end=b) for b in (0.02, 0.04, 0.08)},
         **{
-            f"default-smooth{ell}": ebmbd.EBMBD(**size, noise_correlation=ell)
+            f"default-smooth{ell}": ebmbd.EBMBD(**size, noise_correlation=ell, correlated_fraction=1.0)
             for ell in (2.0, 5.0, 10.0, 20.0)
         },
         "default-restore": W(restore=True),
@@ -56,8 +56,8 @@ def configs(n: int, s: int) -> dict:
             f"default-smooth{ell}-half": ebmbd.EBMBD(**size, noise_correlation=ell, correlated_fraction=0.5)
             for ell in (5.0, 10.0, 20.0)
         },
-        # the share of smooth samples set by their weight (studies/default_adaptive_mix.py)
-        "default-mix": suite.methods(n, s)["eb-mbd-mix"],
+        # the default without its smooth samples (the suite's eb-mbd-white)
+        "default-white": suite.methods(n, s)["eb-mbd-white"],
         "mbd": ebmbd.MBD(**size),
         "paper": ebmbd.EBMBD(**size, **paper),
         "adaptive": ebmbd.EBMBD(**size, temperature=0.01, barrier=A()),
@@ -72,7 +72,7 @@ def configs(n: int, s: int) -> dict:
         "ess05-fw": ebmbd.EBMBD(**size, temperature="ess", barrier=A(), target_ess=0.05, **fw),
         "ess01-fw": ebmbd.EBMBD(**size, temperature="ess", barrier=A(), target_ess=0.01, **fw),
         "rel-fw": ebmbd.EBMBD(**size, **rel, **fw),
-        "rel-smooth-fw": ebmbd.EBMBD(**size, **rel, noise_correlation=3.0, **fw),
+        "rel-smooth-fw": ebmbd.EBMBD(**size, **rel, noise_correlation=3.0, correlated_fraction=1.0, **fw),
         "rel-sum-fw": ebmbd.EBMBD(**size, temperature="auto", barrier=A(aggregation="sum"), **fw),
         "rel-safe-fw": ebmbd.EBMBD(**size, **rel, safeguard=True, **fw),
         "rel-restore-fw": ebmbd.EBMBD(**size, **rel, restore=True, **fw),
@@ -98,6 +98,8 @@ def configs(n: int, s: int) -> dict:
             for rule in ("fw", "fwi")
         },
     }
+    # every row but the default was measured with white noise unless it names its own mixture
+    return {k: m if k == "default" else suite.with_white(m) for k, m in table.items()}
 
 
 def outcomes(tasks: list, method) -> tuple:
@@ -142,10 +144,14 @@ def main() -> None:
     ap.add_argument(
         "--noise", choices=("threefry", "hash"), default=None, help="every config with this generator"
     )
+    ap.add_argument(
+        "--white", action="store_true", help="the default (and every config) with white noise only"
+    )
     a = ap.parse_args()
     cfg = configs(a.samples, a.steps)
     if a.noise is not None:
         cfg = {k: suite.with_noise(m, a.noise) for k, m in cfg.items()}
+    cfg = {k: suite.with_white(m, a.white) for k, m in cfg.items()}
     names = a.configs.split(",")
     for fam in a.families.split(","):
         tasks = [F.make_task(fam, s) for s in F.split_seeds("tune", a.seeds)]

@@ -76,7 +76,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=50)
     ap.add_argument("--verbose", action="store_true", help="a line per seed and key")
     a = ap.parse_args()
-    method = ebmbd.EBMBD(num_samples=350, num_steps=100)
+    method = ebmbd.EBMBD(num_samples=350, num_steps=100, noise_correlation=0.0)
     keys = a.keys.split(",")
     for fam in a.families.split(","):
         tasks = [F.make_task(fam, s) for s in F.split_seeds("tune", a.seeds)]

@@ -27,7 +27,9 @@ from ebmbd.experiments import suite
 def runs(tasks: list, steps: int, offset: int) -> tuple[np.ndarray, np.ndarray]:
     """One run of the default at ``steps`` steps per task: arrived (T,), J (T,) (+inf if infeasible)."""
     seeded = [dataclasses.replace(t, seed=t.seed + offset) for t in tasks]
-    results = suite.solve_tasks(seeded, ebmbd.EBMBD(num_samples=350, num_steps=steps), len(seeded))
+    results = suite.solve_tasks(
+        seeded, ebmbd.EBMBD(num_samples=350, num_steps=steps, noise_correlation=0.0), len(seeded)
+    )
     arrived, cost = [], []
     for r, t in zip(results, tasks, strict=True):
         feasible = bool(r["feasible"])

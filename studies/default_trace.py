@@ -32,11 +32,12 @@ def main() -> None:
     ap.add_argument(
         "--noise", choices=("threefry", "hash"), default=None, help="the config with this generator"
     )
+    ap.add_argument("--white", action="store_true", help="the config with white noise only")
     a = ap.parse_args()
     sys.path.insert(0, str(Path(__file__).parent))
     from default_probe import configs
 
-    method = suite.with_noise(configs(350, 100)[a.configs], a.noise)
+    method = suite.with_white(suite.with_noise(configs(350, 100)[a.configs], a.noise), a.white)
     if a.seeds:
         tasks = [F.make_task(a.family, s) for s in F.split_seeds("tune", a.seeds)]
         for t, r in zip(tasks, suite.solve_tasks(tasks, method, len(tasks)), strict=True):

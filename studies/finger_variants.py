@@ -34,12 +34,20 @@ def main() -> None:
     ap.add_argument("--first-seed", type=int, default=100)
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--noise", choices=("threefry", "hash"), default=None, help="the default's generator")
+    ap.add_argument("--white", action="store_true", help="the default with white noise only")
     a = ap.parse_args()
     p = robots.finger_post(horizon=a.horizon, cutoff=a.cutoff, terminal_weight=a.terminal_weight)
     t0 = time.perf_counter()
     seeds = range(a.first_seed, a.first_seed + a.seeds)
     r = ebmbd.solve_batch(
-        p, ebmbd.EBMBD(num_samples=a.samples, num_steps=a.steps, noise=a.noise), seeds=seeds
+        p,
+        ebmbd.EBMBD(
+            num_samples=a.samples,
+            num_steps=a.steps,
+            noise=a.noise,
+            noise_correlation=0.0 if a.white else None,
+        ),
+        seeds=seeds,
     )
     wall = time.perf_counter() - t0
     d = np.array([geom_distances(p.model, s, p.info["pairs"]).min() for s in np.asarray(r.states)])

@@ -2,9 +2,10 @@
 
     python studies/scale_rounding.py --family narrow/unicycle/authors --seeds 60
 
-Solves the first ``--seeds`` test tasks of a 2D family with the default ``ebmbd.EBMBD``
-(350 samples x 100 steps, solver seed = task seed, ``--batch`` tasks per compiled call as
-``ebmbd reproduce suite`` does) on the base task and on rescaled copies of it:
+Solves the first ``--seeds`` test tasks of a 2D family with the default ``ebmbd.EBMBD`` with
+white noise only (``--mix``: the default as it is, white and smooth noise mixed), 350 samples x
+100 steps, solver seed = task seed, ``--batch`` tasks per compiled call as ``ebmbd reproduce
+suite`` does, on the base task and on rescaled copies of it:
 
 * the suite's unit changes: the cost x 10 and x 0.1, the constraint x 100;
 * changes far below any change of units, which only move float32 rounding: the cost or
@@ -49,9 +50,10 @@ def main() -> None:
     p.add_argument("--family", default="narrow/unicycle/authors", choices=list(F.SPECS_2D))
     p.add_argument("--seeds", type=int, default=60, help="the first N test seeds (odd)")
     p.add_argument("--batch", type=int, default=10, help="tasks per compiled call")
+    p.add_argument("--mix", action="store_true", help="the default as it is (white and smooth noise)")
     a = p.parse_args()
     seeds = F.split_seeds("test", a.seeds)
-    method = ebmbd.EBMBD(num_samples=350, num_steps=100)
+    method = ebmbd.EBMBD(num_samples=350, num_steps=100, noise_correlation=None if a.mix else 0.0)
     rows = {}
     t0 = time.perf_counter()
     for name, (cs, gs) in SCALES.items():

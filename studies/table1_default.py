@@ -20,7 +20,7 @@ import numpy as np
 
 import ebmbd
 from ebmbd.envs import obstacles2d
-from ebmbd.experiments.suite import with_noise
+from ebmbd.experiments.suite import with_noise, with_white
 from ebmbd.noise import GENERATORS
 
 
@@ -30,6 +30,7 @@ def main() -> None:
     ap.add_argument("--start", type=int, default=0, help="first seed (seeds start..start+N-1)")
     ap.add_argument("--configs", default="", help="extra configurations from studies/default_probe.py")
     ap.add_argument("--noise", choices=GENERATORS, default=None, help="every method with this generator")
+    ap.add_argument("--white", action="store_true", help="the default (every method) with white noise only")
     a = ap.parse_args()
     problem = obstacles2d.problem()
     methods = {
@@ -44,6 +45,7 @@ def main() -> None:
         methods = {name: cfg[name] for name in a.configs.split(",")}
     if a.noise is not None:
         methods = {name: with_noise(m, a.noise) for name, m in methods.items()}
+    methods = {name: with_white(m, a.white) for name, m in methods.items()}
     for name, m in methods.items():
         r = ebmbd.solve_batch(problem, m, seeds=range(a.start, a.start + a.seeds))
         fd = obstacles2d.final_distance(r.states)

@@ -118,7 +118,9 @@ def configs() -> dict:
         "ca-law-r09": {"law": 0.3, "cheap_alive": 0.9},
     }
     return {
-        name: CostReadingEBMBD(num_samples=n, num_steps=s, barrier=CheapAliveBarrier(**kw))
+        name: CostReadingEBMBD(
+            num_samples=n, num_steps=s, noise_correlation=0.0, barrier=CheapAliveBarrier(**kw)
+        )
         for name, kw in variants.items()
     }
 

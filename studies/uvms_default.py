@@ -6,7 +6,8 @@ Every configuration runs 128 samples x 60 steps x horizon 100 (the size of ``ebm
   (c_max = 0.1 m, kappa = 0.3, mu = 5, lambda = 2, lowest-cost output, hash noise);
 * ``default``: ``ebmbd.EBMBD(num_samples=128, num_steps=60)``, every other argument at
   its default (nothing set for this task);
-* ``default-threefry``: the default with ``noise="threefry"`` (JAX's stream; the default draws ``"hash"``).
+* ``default-threefry``: the default with ``noise="threefry"`` (JAX's stream; the default draws ``"hash"``);
+* ``default-white``: the default with white noise only (``noise_correlation=0.0``).
 
 One change to the default at a time (the factors that tell the default from ``table2``, and
 candidates for the case where every first sample is clear of the box):
@@ -19,7 +20,8 @@ candidates for the case where every first sample is clear of the box):
 * ``default-floor1``, ``default-floor1-linear``, ``default-floor2-linear``:
   ``AdaptiveBarrier(spread_floor=β)``, β = 1 or 2, with ``linear_close="floor"`` where named.
 
-``--noise`` runs every configuration with that generator (the default's is ``"hash"``).
+``--noise`` runs every configuration with that generator (the default's is ``"hash"``);
+``--white`` runs every configuration that mixes white and smooth noise with white noise only.
 
 ``--layouts`` runs each on variants of the obstacle (``uvms.BoxLayout``): ``paper`` (the
 box of Table II), ``ahead`` (moved 0.2 m to -y, straight ahead of the vehicle), ``far-high``
@@ -105,8 +107,8 @@ def configs() -> dict:
         "default-smooth-half": ebmbd.EBMBD(
             num_samples=SAMPLES, num_steps=STEPS, noise_correlation=10.0, correlated_fraction=0.5
         ),
-        # the share of smooth samples set by their weight (the suite's eb-mbd-mix)
-        "default-mix": suite.methods(SAMPLES, STEPS)["eb-mbd-mix"],
+        # the default without its smooth samples (the suite's eb-mbd-white)
+        "default-white": suite.methods(SAMPLES, STEPS)["eb-mbd-white"],
     }
 
 
@@ -126,6 +128,7 @@ def main() -> None:
     p.add_argument("--seeds", default="0:50", help="A:B, the solve seeds A..B-1")
     p.add_argument("--configs", default="table2,default")
     p.add_argument("--noise", choices=GENERATORS, default=None, help="every config with this generator")
+    p.add_argument("--white", action="store_true", help="every config that mixes in smooth noise: white only")
     p.add_argument("--layouts", default="paper", help="comma-separated, of " + ",".join(LAYOUTS))
     a = p.parse_args()
     lo, hi = (int(v) for v in a.seeds.split(":"))
@@ -133,6 +136,7 @@ def main() -> None:
     table = configs()
     if a.noise is not None:
         table = {k: suite.with_noise(m, a.noise) for k, m in table.items()}
+    table = {k: suite.with_white(m, a.white) for k, m in table.items()}
     names = a.configs.split(",")
     unknown = [n for n in names if n not in table]
     if unknown:

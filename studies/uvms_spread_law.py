@@ -106,10 +106,10 @@ class SpreadLawBarrier(AdaptiveBarrier):
         )
 
 
-#: ``--mix``: every configuration built here also draws white and smooth noise in a share the
-#: weights set (the suite's ``eb-mbd-mix``), so the law and the noise mixture can be combined.
+#: The configurations built here draw white noise only (``EXTRA``); ``--mix`` gives them the default's
+#: white and smooth noise in a share the weights set, so the law and the noise mixture can be combined.
 MIX = {"noise_correlation": 10.0, "correlated_fraction": "adaptive"}
-EXTRA: dict = {}
+EXTRA: dict = {"noise_correlation": 0.0}
 
 
 def configs() -> dict:
@@ -166,7 +166,7 @@ def first_feasible(num_seeds: int, families: str) -> None:
     import ebmbd
     from ebmbd.envs import families as F
 
-    method = ebmbd.EBMBD(**SIZE_2D)
+    method = ebmbd.EBMBD(**SIZE_2D, **EXTRA)
     for fam in (families or ",".join(F.family_names(scale_variants=False, blackbox=False))).split(","):
         tasks = [F.make_task(fam, s) for s in F.split_seeds("tune", num_seeds)]
         fr = np.array(
@@ -236,7 +236,11 @@ def main() -> None:
         "--trace-2d", type=int, default=None, metavar="SEED", help="one task of the first --families, traced"
     )
     p.add_argument("--table1", type=int, default=0, metavar="N", help="Table I's task, seeds 0..N-1")
-    p.add_argument("--mix", action="store_true", help="every law-* config (and the 2D default) as eb-mbd-mix")
+    p.add_argument(
+        "--mix",
+        action="store_true",
+        help="every law-* config (and the 2D default) with the default's noise mixture",
+    )
     a = p.parse_args()
     if a.mix:
         EXTRA.update(MIX)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -58,7 +60,17 @@ def test_default_is_spread_temperature_with_iterate_output():
 
 def test_noise_mixture_options():
     m = ebmbd.EBMBD(num_samples=8, num_steps=4)
-    assert (m.noise_correlation, m.correlated_fraction) == (0.0, 1.0)  # the default: white noise
+    assert (m.noise_correlation, m.correlated_fraction) == (10.0, "adaptive")  # the default: the mixture
+    paper = ebmbd.EBMBD(num_samples=8, num_steps=4, temperature=0.01)
+    assert (paper.noise_correlation, paper.correlated_fraction) == (0.0, 1.0)  # a numeric λ: white
+    chains = ebmbd.EBMBD(num_samples=8, num_steps=4, chains=2)
+    assert (chains.noise_correlation, chains.correlated_fraction) == (0.0, 1.0)
+    white = ebmbd.EBMBD(num_samples=8, num_steps=4, noise_correlation=0.0)
+    assert white.correlated_fraction == 1.0
+    assert ebmbd.EBMBD(noise_correlation=5.0).correlated_fraction == "adaptive"
+    assert ebmbd.EBMBD(noise_correlation=5.0, correlated_fraction=1.0).correlated_fraction == 1.0
+    # dataclasses.replace carries the resolved values; naming both keeps it valid
+    assert dataclasses.replace(m, noise_correlation=0.0, correlated_fraction=1.0).noise_correlation == 0.0
     with pytest.raises(ValueError, match="correlated_fraction"):
         ebmbd.EBMBD(correlated_fraction=1.5)
     assert (
@@ -66,8 +78,32 @@ def test_noise_mixture_options():
     )
 
 
+def _kernel(h: int, length: float) -> np.ndarray:
+    t = np.arange(float(h))
+    k = np.exp(-((t[:, None] - t[None, :]) ** 2) / (2 * length**2))
+    return k / np.sqrt((k * k).sum(axis=1, keepdims=True))
+
+
+def test_smoothing_basis_has_the_kernel_covariance():
+    """A Aᵀ = K Kᵀ (K the unit-row-norm Gaussian kernel) to truncation, and the draws have it."""
+    import jax
+
+    from ebmbd.methods.mbd import correlated, smoothing_basis
+
+    for h, length in ((30, 10.0), (70, 10.0), (120, 3.0), (5, 30.0)):
+        a = smoothing_basis(h, length)
+        k = _kernel(h, length)
+        assert a.shape[1] < h or h <= 5
+        np.testing.assert_allclose(a @ a.T, k @ k.T, atol=5e-6)
+    z = jax.random.normal(jax.random.PRNGKey(0), (40000, 30, 1))
+    eps = np.asarray(correlated(z, 10.0))[:, :, 0]
+    k = _kernel(30, 10.0)
+    np.testing.assert_allclose(np.cov(eps.T), k @ k.T, atol=0.03)  # Monte Carlo, 40000 draws
+
+
 def test_half_smooth_noise_smooths_every_other_sample():
-    """Samples 1, 3, 5, ... get the white draws smoothed by the unit-norm Gaussian kernel; 0, 2, ... white."""
+    """Samples 1, 3, 5, ... get A w (w the sample's first r white draws along the horizon,
+    A the kernel covariance's leading eigenvectors scaled); 0, 2, ... white."""
     import jax
 
     from ebmbd.methods.mbd import correlated
@@ -77,11 +113,13 @@ def test_half_smooth_noise_smooths_every_other_sample():
     key = jax.random.PRNGKey(3)
     eps = np.asarray(m.draw_noise(key, (6, 30, 2)))
     z = np.asarray(ebmbd.MBD(num_samples=6, num_steps=4, noise=m.noise).draw_noise(key, (6, 30, 2)))
-    t = np.arange(30.0)
-    k = np.exp(-((t[:, None] - t[None, :]) ** 2) / (2 * 10.0**2))
-    k /= np.sqrt((k * k).sum(axis=1, keepdims=True))
+    k = _kernel(30, 10.0)
+    lam, vec = np.linalg.eigh(k @ k.T)
+    r = int((lam > lam.max() * 1e-6).sum())
+    top = np.argsort(lam)[::-1][:r]
+    a = vec[:, top] * np.sqrt(lam[top])
     np.testing.assert_array_equal(eps[0::2], z[0::2])
-    np.testing.assert_allclose(eps[1::2], np.einsum("tj,njd->ntd", k, z[1::2]), rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(eps[1::2], np.einsum("tr,nrd->ntd", a, z[1::2, :r]), rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(
         eps[1::2], np.asarray(correlated(jnp.asarray(z), 10.0))[1::2], rtol=1e-5, atol=1e-6
     )
@@ -93,7 +131,7 @@ def test_half_smooth_noise_smooths_every_other_sample():
 
 def test_adaptive_noise_mixture_is_validated():
     with pytest.raises(ValueError, match="noise_correlation > 0"):
-        ebmbd.EBMBD(correlated_fraction="adaptive")
+        ebmbd.EBMBD(noise_correlation=0.0, correlated_fraction="adaptive")
     with pytest.raises(ValueError, match="chains=1"):
         ebmbd.EBMBD(num_samples=8, noise_correlation=10.0, correlated_fraction="adaptive", chains=2)
     for bad in ("adaptve", True, -0.1):
@@ -207,7 +245,7 @@ def test_chains_step_is_each_chain_on_its_own_samples():
 
     shape, n, c = (3, 2), 6, 2
     multi = ebmbd.EBMBD(num_samples=n * c, num_steps=5, chains=c)
-    single = ebmbd.EBMBD(num_samples=n, num_steps=5)
+    single = ebmbd.EBMBD(num_samples=n, num_steps=5, noise_correlation=0.0)  # chains draw white noise
     rng = np.random.default_rng(2)
     state = multi.init(shape, jnp.asarray(np.array([0, 1], np.uint32)))
     assert state.x.shape == (c, *shape)

@@ -148,3 +148,16 @@ def test_every_named_method_is_built_and_labelled():
     assert set(built) == set(names)
     assert all(name in suite.LABELS for name in names)
     assert built["eb-mbd-law-floor"].barrier.law_floor == 2.0
+
+
+def test_white_flag_leaves_every_method_but_the_mixing_ones():
+    """``--white``: the default (white and smooth noise) draws white noise only; the paper's
+    configuration, MBD and a fixed smooth share are unchanged."""
+    built = suite.methods(8, 4)
+    assert built["eb-mbd"].correlated_fraction == "adaptive"
+    white = {k: suite.with_white(m) for k, m in built.items()}
+    assert (white["eb-mbd"].noise_correlation, white["eb-mbd"].correlated_fraction) == (0.0, 1.0)
+    assert white["eb-mbd"] == built["eb-mbd-white"]
+    for name in ("mbd", "eb-mbd-paper", "eb-mbd-smooth-half", "mppi", "cem", "shooting-nlp"):
+        assert white[name] == built[name]
+    assert suite.with_white(built["eb-mbd"], False) is built["eb-mbd"]

@@ -59,7 +59,8 @@ def default_eb_mbd(**budget) -> EBMBD:
 
     Only ``num_samples`` and ``num_steps`` are read from ``budget``; its temperature, output
     rule and noise are the paper's or a task's settings, which the default replaces by its own
-    (the spread temperature, ``AdaptiveBarrier``, the whole-run fallback and hash noise).
+    (the spread temperature, ``AdaptiveBarrier``, the whole-run fallback, hash noise with white and
+    smooth draws mixed).
     """
     return EBMBD(**{k: budget[k] for k in ("num_samples", "num_steps") if k in budget})
 

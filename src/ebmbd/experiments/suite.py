@@ -43,7 +43,7 @@ CANDIDATES = (
     "eb-mbd-binding",
     "eb-mbd-floor-linear",
     "eb-mbd-law-floor",
-    "eb-mbd-mix",
+    "eb-mbd-white",
 )
 LABELS = {
     "mbd": "MBD",
@@ -57,7 +57,7 @@ LABELS = {
     "eb-mbd-binding": "EB-MBD (calibrated where the constraint binds)",
     "eb-mbd-floor-linear": "EB-MBD (spread floor, linear close where the first samples are clear)",
     "eb-mbd-law-floor": "EB-MBD (the paper's offset law in sample units as a gated floor)",
-    "eb-mbd-mix": "EB-MBD (white and smooth noise, the share set by the weights)",
+    "eb-mbd-white": "EB-MBD (default, white noise only)",
 }
 
 
@@ -90,8 +90,8 @@ def methods(num_samples: int, num_steps: int) -> dict:
         "eb-mbd-floor-linear": EBMBD(**size, barrier=AdaptiveBarrier(spread_floor=1.0, linear_close="floor")),
         # the offset never below 2 sigma_g (1 - p^0.3) while >= 20 % of the samples are feasible
         "eb-mbd-law-floor": EBMBD(**size, barrier=AdaptiveBarrier(law_floor=2.0)),
-        # white and smooth (10-step) noise, the share of smooth samples following their weight
-        "eb-mbd-mix": EBMBD(**size, noise_correlation=10.0, correlated_fraction="adaptive"),
+        # the default without its smooth samples: white noise only
+        "eb-mbd-white": EBMBD(**size, noise_correlation=0.0),
     }
 
 
@@ -218,6 +218,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="run every sampling method with this noise generator (default: each method's own)",
     )
     p.add_argument(
+        "--white",
+        action="store_true",
+        help="run every EB-MBD that mixes in smooth noise (the default) with white noise only",
+    )
+    p.add_argument(
         "--summary-only",
         action="store_true",
         help="with --resume: tabulate the records in --out, solve nothing",
@@ -277,6 +282,8 @@ def _settings(args, seeds, meths: dict) -> dict:
     settings = {"split": args.split, "seeds": seeds, "samples": args.samples, "steps": args.steps}
     if getattr(args, "noise", None) is not None:
         settings["noise"] = args.noise
+    if getattr(args, "white", False):
+        settings["white"] = True
     settings["version"] = common._version()
     settings["methods"] = {k: common.method_settings(m) for k, m in meths.items()}
     return settings
@@ -307,6 +314,16 @@ def with_noise(method, noise: str | None):
     return dataclasses.replace(method, noise=noise)
 
 
+def with_white(method, white: bool = True):
+    """``method`` with white sampling noise only, where it mixes white and smooth noise
+    (``correlated_fraction="adaptive"``, the default EB-MBD's); unchanged otherwise."""
+    import dataclasses
+
+    if not white or getattr(method, "correlated_fraction", None) != "adaptive":
+        return method
+    return dataclasses.replace(method, noise_correlation=0.0, correlated_fraction=1.0)
+
+
 def main(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -325,7 +342,8 @@ def main(args: argparse.Namespace) -> int:
     bases = base_families(args)
     out = common.prepare_out_dir(args.out, force=args.force, resume=args.resume)
     meths = {
-        k: with_noise(m, getattr(args, "noise", None)) for k, m in methods(args.samples, args.steps).items()
+        k: with_white(with_noise(m, getattr(args, "noise", None)), getattr(args, "white", False))
+        for k, m in methods(args.samples, args.steps).items()
     }
     settings = _settings(args, seeds, meths)
     spath = out / "settings.json"

@@ -31,11 +31,13 @@ Paper (Algorithm 1) to code, for reverse step s = S..1 (``k = S - s``):
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ebmbd import quantiles
 from ebmbd.barriers import AdaptiveBarrier, Barrier, aggregate_margin, barrier_cost
@@ -284,20 +286,37 @@ def spread_weights(cost: jnp.ndarray, extra: jnp.ndarray, valid: jnp.ndarray, qu
     return masked_softmax(logits, valid & jnp.isfinite(logits))
 
 
-def correlated(z: jnp.ndarray, length: float) -> jnp.ndarray:
-    """Smooth standard-normal draws z (N, H, ...) along axis 1 with a Gaussian kernel.
+@functools.lru_cache(maxsize=64)
+def smoothing_basis(horizon: int, length: float) -> np.ndarray:
+    """A (H, r) with A Aᵀ = K Kᵀ to truncation, K the unit-row-norm Gaussian kernel of ℓ = ``length``.
 
-    ε_t = Σ_j K_tj z_j, K_tj ∝ exp(-(t - j)² / (2 ℓ²)) with each row of unit norm, so
-    every ε_t is still N(0, 1) but neighbouring steps are correlated (ℓ = ``length``
-    steps). Decisions with a single axis (black-box ``Problem``) are left as they are.
+    K_tj ∝ exp(-(t - j)² / (2 ℓ²)), each row of unit norm; A = U_r Λ_r^½ from the eigen-
+    decomposition K Kᵀ = U Λ Uᵀ (float64), keeping the r eigenvalues above 1e-6 of the largest
+    (r = 10 at H = 70, ℓ = 10; every entry of A Aᵀ within 3e-6 of K Kᵀ's for H <= 300, ℓ <= 30).
+    """
+    t = np.arange(horizon, dtype=np.float64)
+    k = np.exp(-((t[:, None] - t[None, :]) ** 2) / (2.0 * length**2))
+    k /= np.sqrt(np.sum(k * k, axis=1, keepdims=True))
+    lam, vec = np.linalg.eigh(k @ k.T)
+    lam, vec = lam[::-1], vec[:, ::-1]
+    r = int(np.sum(lam > lam[0] * 1e-6))
+    return vec[:, :r] * np.sqrt(np.clip(lam[:r], 0.0, None))
+
+
+def correlated(z: jnp.ndarray, length: float) -> jnp.ndarray:
+    """Smooth standard-normal draws z (N, H, ...) along axis 1: ε = A w, N(0, K Kᵀ) per coordinate.
+
+    K is the unit-row-norm Gaussian kernel of ℓ = ``length`` steps, so every ε_t is still
+    N(0, 1) but neighbouring steps are correlated. It is drawn in the Karhunen-Loève form of
+    :func:`smoothing_basis`: w = z[:, :r], the first r of each sample's normals along the
+    horizon, and A (H, r), so a sample costs 2 H r multiply-adds per coordinate rather than the
+    2 H² of K z (the same covariance to truncation, other numbers). Decisions with a single
+    axis (black-box ``Problem``) are left as they are.
     """
     if length <= 0 or z.ndim < 3:
         return z
-    h = z.shape[1]
-    t = jnp.arange(h, dtype=z.dtype)
-    k = jnp.exp(-((t[:, None] - t[None, :]) ** 2) / (2.0 * length**2))
-    k = k / jnp.sqrt(jnp.sum(k * k, axis=1, keepdims=True))
-    return jnp.einsum("tj,nj...->nt...", k, z)
+    basis = jnp.asarray(smoothing_basis(int(z.shape[1]), float(length)), z.dtype)
+    return jnp.einsum("tr,nr...->nt...", basis, z[:, : basis.shape[1]])
 
 
 def smooth_rows(n: int, fraction) -> jnp.ndarray:
@@ -311,6 +330,8 @@ def smooth_rows(n: int, fraction) -> jnp.ndarray:
 #: after each step moves by MIX_RATE towards the share of the step's weight those samples carry,
 #: clipped to [MIX_MIN, 1 - MIX_MIN] (chosen on the suite's tune seeds, docs/suite.md).
 MIX_START, MIX_RATE, MIX_MIN = 0.5, 0.5, 0.1
+#: ℓ of the default's smooth noise, in steps (with a temperature rule and one chain).
+DEFAULT_CORRELATION = 10.0
 
 
 @dataclass(frozen=True)
@@ -323,12 +344,15 @@ class EBMBD(MBD):
     The defaults need no problem constant: ``temperature="spread"`` (scale-free in the cost,
     λ set by the spread of the samples' costs), the :class:`~ebmbd.barriers.AdaptiveBarrier`
     (offsets measured in the constraint's own units), ``fallback_window=1.0`` (an infeasible
-    final iterate is replaced by the cheapest feasible sample of the whole run) and
-    ``output_rule="iterate"`` (a feasible final iterate is returned as it is). With
+    final iterate is replaced by the cheapest feasible sample of the whole run),
+    ``output_rule="iterate"`` (a feasible final iterate is returned as it is) and sampling
+    noise that mixes white and smooth draws, the share of smooth ones set by their weights
+    (``noise_correlation=10.0``, ``correlated_fraction="adaptive"``; a deviation from eq. (5),
+    see below; ``noise_correlation=0.0`` samples white noise only). With
     ``"auto"``, ``"ess"`` or ``"cost-spread"`` the output rule defaults to
     ``"lowest-cost"`` and the window to 1.0. With a numeric temperature
     ``fallback_window`` and ``output_rule`` default to the base method's 0.1 and
-    ``"iterate"``, and ``noise`` to JAX's ``"threefry"``, so a configuration that names λ
+    ``"iterate"``, the noise to white draws from JAX's ``"threefry"``, so a configuration that names λ
     and its barrier is exactly the paper's form (see ``docs/suite.md`` for what each
     default measured). With a temperature rule (any string) the noise defaults to
     ``"hash"`` (:mod:`ebmbd.noise`: the same statistics, about 3x cheaper on a CPU);
@@ -359,7 +383,9 @@ class EBMBD(MBD):
         safeguard: if the weighted mean x̄_s is itself dead (g(x̄_s) + c_s <= 0), replace
             it by the alive sample of largest weight (one extra evaluation per step).
         noise_correlation: ℓ > 0 smooths the sampling noise of trajectory decisions
-            along the horizon with a Gaussian kernel of ℓ steps (unit variance per entry).
+            along the horizon with a Gaussian kernel of ℓ steps (unit variance per entry;
+            :func:`correlated`); 0.0 keeps it white. ``None`` (default): ``DEFAULT_CORRELATION``
+            = 10.0 with a temperature rule and one chain, else 0.0.
             Deviation from the paper: smoothed samples come from N(x_s/√ᾱ, σ_s² K Kᵀ), not the
             isotropic Gaussian of eq. (5), so the weighted mean is a Monte-Carlo estimate under
             that (or, with a fraction, the mixed) proposal.
@@ -374,7 +400,8 @@ class EBMBD(MBD):
             f_min = ``MIX_MIN`` so that neither kind disappears; f₀ = ``MIX_START``; a step
             with no alive sample leaves f as it is). Needs ℓ > 0 and ``chains=1``. With ℓ = 10
             it arrives more often than white noise alone on the suite's test seeds and keeps UVMS
-            where a fixed half loses it (``docs/suite.md``, the suite's ``eb-mbd-mix``).
+            where a fixed half loses it (``docs/suite.md``). ``None`` (default): ``"adaptive"``
+            when ℓ > 0 and ``chains=1``, else 1.0.
         chains: C > 1 runs C independent reverse processes on N / C samples each (restarts
             within the budget: each chain its own weights and barrier schedule); the plan
             returned is the chain whose feasible samples of the last step reach the lowest
@@ -392,8 +419,8 @@ class EBMBD(MBD):
     spread_lambda: float = 0.1
     restore: bool = False
     safeguard: bool = False
-    noise_correlation: float = 0.0
-    correlated_fraction: float | Literal["adaptive"] = 1.0
+    noise_correlation: float | None = None
+    correlated_fraction: float | Literal["adaptive"] | None = None
     chains: int = 1
     noise: Generator | None = None
 
@@ -409,6 +436,12 @@ class EBMBD(MBD):
             object.__setattr__(self, "output_rule", rule)
         if self.noise is None:
             object.__setattr__(self, "noise", "hash" if auto else "threefry")
+        one_chain = isinstance(self.chains, int) and self.chains == 1
+        if self.noise_correlation is None:
+            object.__setattr__(self, "noise_correlation", DEFAULT_CORRELATION if auto and one_chain else 0.0)
+        if self.correlated_fraction is None:
+            smooth = isinstance(self.noise_correlation, int | float) and self.noise_correlation > 0
+            object.__setattr__(self, "correlated_fraction", "adaptive" if smooth and one_chain else 1.0)
         super().__post_init__()
         if not 0 < self.spread_quantile <= 1:
             raise ValueError(f"spread_quantile must be in (0, 1], got {self.spread_quantile}; a quantile")
