@@ -10,7 +10,10 @@ by default), on one CPU device, best of ``--repeats``:
   the square roots of their eigenvalues), and the smooth rows selected;
 * ``mixture, kernel K z``: the same mixture with every sample smoothed by the H x H unit-norm
   Gaussian kernel itself (ℓ = 10; the same covariance, 2 H² instead of 2 H r multiply-adds per
-  coordinate). The largest difference of the two covariances is printed.
+  coordinate). The largest difference of the two covariances is printed;
+* two other forms of the library's A w (the same numbers up to float32 rounding): a broadcast
+  multiply and sum over r, which XLA can fuse with the selection, and one GEMM of the samples'
+  first r steps against kron(Aᵀ, I_d), which needs no transpose.
 
 Prints milliseconds per draw and the ratio to ``white``.
 """
@@ -61,10 +64,26 @@ def main() -> None:
         smooth = jnp.einsum("tj,njd->ntd", kernel, z)
         return jnp.where(smooth_rows(n, f)[:, None, None], smooth, z)
 
+    r = basis.shape[1]
+    a32 = jnp.asarray(basis, jnp.float32)
+    kron = jnp.asarray(np.kron(basis.T, np.eye(d)), jnp.float32)  # (r d, H d)
+
+    def broadcast_sum(key, f):
+        z = white.draw_noise(key, (n, h, d))
+        smooth = jnp.sum(a32[None, :, :, None] * z[:, None, :r, :], axis=2)
+        return jnp.where(smooth_rows(n, f)[:, None, None], smooth, z)
+
+    def kron_gemm(key, f):
+        z = white.draw_noise(key, (n, h, d))
+        smooth = (z[:, :r, :].reshape(n, r * d) @ kron).reshape(n, h, d)
+        return jnp.where(smooth_rows(n, f)[:, None, None], smooth, z)
+
     draws = {
         "white": lambda key, f: white.draw_noise(key, (n, h, d)),
-        f"mixture (library, r = {basis.shape[1]})": lambda key, f: mix.draw_noise(key, (n, h, d), f),
+        f"mixture (library, r = {r})": lambda key, f: mix.draw_noise(key, (n, h, d), f),
         "mixture, kernel K z": full_kernel,
+        "A w as broadcast and sum": broadcast_sum,
+        "A w as one GEMM, kron(Aᵀ, I)": kron_gemm,
     }
     print(
         f"noise draw, {a.seeds} seeds x {n} x {h} x {d}, {jax.devices()[0]}, best of {a.repeats}; "
@@ -75,7 +94,7 @@ def main() -> None:
         fn = jax.jit(jax.vmap(draw))
         ms = 1e3 * best_time(fn, keys, half, repeats=a.repeats)
         base = base or ms
-        print(f"  {name:28s} {ms:7.3f} ms   {ms / base:5.2f} x white")
+        print(f"  {name:30s} {ms:7.3f} ms   {ms / base:5.2f} x white")
 
 
 if __name__ == "__main__":
