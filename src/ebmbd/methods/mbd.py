@@ -399,8 +399,9 @@ class EBMBD(MBD):
             a two-component mixture's proportion, damped by r = ``MIX_RATE`` and clipped by
             f_min = ``MIX_MIN`` so that neither kind disappears; f₀ = ``MIX_START``; a step
             with no alive sample leaves f as it is). Needs ℓ > 0 and ``chains=1``. With ℓ = 10
-            it arrives more often than white noise alone on the suite's test seeds and keeps UVMS
-            where a fixed half loses it (``docs/suite.md``). ``None`` (default): ``"adaptive"``
+            it lifts the suite's narrow-gap point mass over white noise alone, leaves the other
+            families within seed noise and keeps UVMS where a fixed half loses it
+            (``docs/suite.md``). ``None`` (default): ``"adaptive"``
             when ℓ > 0 and ``chains=1``, else 1.0.
         chains: C > 1 runs C independent reverse processes on N / C samples each (restarts
             within the budget: each chain its own weights and barrier schedule); the plan
