@@ -99,6 +99,33 @@ def test_resume_refuses_records_made_under_other_settings_and_names_the_setting(
             run.pending("field__mbd", [0], {**SETTINGS, "batch": 4})
 
 
+def test_resume_refuses_records_of_another_results_revision(tmp_path, monkeypatch):
+    """Same settings and package version, but code whose numbers differ: the record is refused,
+    and a record without the field (made before it existed) counts as revision 1."""
+    r = common.RESULTS_REVISION
+    assert r >= 2
+    with common.open_run(tmp_path / "o", "comparison") as run:
+        path = run.write("field__mbd", 0, SETTINGS, {"cost": 1.0})
+    assert json.loads(path.read_text())["meta"]["results_revision"] == r
+    with common.open_run(tmp_path / "o", "comparison", resume=True) as run:
+        assert run.pending("field__mbd", [0], SETTINGS) == []
+    monkeypatch.setattr(common, "RESULTS_REVISION", r + 1)
+    with (
+        common.open_run(tmp_path / "o", "comparison", resume=True) as run,
+        pytest.raises(common.StaleRecordError, match=f"results revision {r}, this is {r + 1}"),
+    ):
+        run.pending("field__mbd", [0], SETTINGS)
+    monkeypatch.setattr(common, "RESULTS_REVISION", r)
+    rec = json.loads(path.read_text())
+    del rec["meta"]["results_revision"]
+    path.write_text(json.dumps(rec))
+    with (
+        common.open_run(tmp_path / "o", "comparison", resume=True) as run,
+        pytest.raises(common.StaleRecordError, match=f"results revision 1, this is {r}"),
+    ):
+        run.pending("field__mbd", [0], SETTINGS)
+
+
 def test_comparison_resume_with_another_field_seed_is_refused(tmp_path):
     """The settings `reproduce comparison` fingerprints hold the field seed: field 0's record is
     refused for field 1 (before, field 0's cost was reported under field 1)."""

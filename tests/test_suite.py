@@ -129,6 +129,11 @@ def test_suite_command_tiny_and_resume(tmp_path, capsys):
     spath.write_text(json.dumps(dict(saved, version="0.0.1")))
     assert cli.main([*argv, "--resume"]) == 2
     assert "version ('0.0.1' then" in capsys.readouterr().err
+    # the same settings and version, made by code whose numbers differ
+    stale = {k: v for k, v in saved.items() if k != "results_revision"}  # made before the field
+    spath.write_text(json.dumps(stale))
+    assert cli.main([*argv, "--resume"]) == 2
+    assert "results_revision" in capsys.readouterr().err
     assert records[0].stat().st_mtime_ns == first  # refused before anything was solved
 
 

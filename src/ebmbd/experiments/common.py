@@ -8,14 +8,15 @@ the first one's records. It writes one JSON record per finished trajectory under
 an interrupted run never leaves a half-written record.
 
 Every record carries a ``meta`` entry: the command that made it, the settings that change its
-result (the method's configuration, the problem's settings, the vectorised batch size) and
-their fingerprint, the package version and the seed. ``--resume`` reuses a record only if all
-of these match the current run; otherwise it refuses with one line naming the record and the
-mismatch, or, with ``--recompute-stale``, moves the record to ``records/stale/`` and computes
-it again. A record that cannot be read (truncated, empty, ``{}``, missing fields) is named,
-moved to ``records/corrupt/`` and recomputed. Final tables are computed from the records
-alone, so they are the same whether the run was interrupted or not (wall-clock runtimes
-aside), and a summary with records missing names how many and fails instead of shrinking N.
+result (the method's configuration, the problem's settings, the vectorised batch size) and their
+fingerprint, the package version, the results revision (``RESULTS_REVISION``) and the seed.
+``--resume`` reuses a record only if all of these match the current run; otherwise it refuses
+with one line naming the record and the mismatch, or, with ``--recompute-stale``, moves the
+record to ``records/stale/`` and computes it again. A record that cannot be read (truncated,
+empty, ``{}``, missing fields) is named, moved to ``records/corrupt/`` and recomputed. Final
+tables are computed from the records alone, so they are the same whether the run was interrupted
+or not (wall-clock runtimes aside), and a summary with records missing names how many and fails
+instead of shrinking N.
 
 The boundary for other executors (a process pool, a cluster) is :meth:`Run.pending` (which
 seeds still need solving, checked against the records), :func:`solve_chunk` (a pure solve of
@@ -44,6 +45,13 @@ import numpy as np
 from ebmbd.experiments.arguments import add_run_arguments as add_run_arguments  # its home: arguments
 
 RECORD_FORMAT = 2
+
+#: The revision of the library's numbers. Raised by every change that moves the results of
+#: unchanged settings (a new draw of the same noise distribution, an evaluator compiled in a
+#: form that rounds differently), so that ``--resume`` does not reuse a record whose settings
+#: and package version still match but whose numbers the current code would not reproduce.
+RESULTS_REVISION = 2
+
 LOCK_NAME = ".lock"
 MANIFEST_NAME = "run.json"
 
@@ -348,6 +356,7 @@ class Run:
             "group": group,
             "seed": int(seed),
             "version": _version(),
+            "results_revision": RESULTS_REVISION,
             "fingerprint": fingerprint(settings),
             "settings": _jsonable(settings),
         }
@@ -362,6 +371,11 @@ class Run:
             return f"it holds {meta.get('group')} seed {meta.get('seed')}, not {group} seed {seed}"
         if meta.get("version") != _version():
             return f"it was made by ebmbd {meta.get('version')}, this is {_version()}"
+        if meta.get("results_revision", 1) != RESULTS_REVISION:
+            return (
+                f"it was made by code of results revision {meta.get('results_revision', 1)}, this is "
+                f"{RESULTS_REVISION} (the same settings now give other numbers)"
+            )
         if meta.get("fingerprint") != fingerprint(settings):
             diff = _diff(meta.get("settings", {}), json.loads(json.dumps(_jsonable(settings))))
             return "its settings differ: " + ("; ".join(diff[:3]) or "fingerprint differs")
@@ -374,7 +388,7 @@ class Run:
         """Seeds of ``group`` that still need solving under ``settings``.
 
         A record is reused only if it parses, has the ``required`` fields and its ``meta``
-        matches (command, group, seed, version, settings fingerprint). Corrupt records are
+        matches (command, group, seed, version, results revision, settings fingerprint). Corrupt records are
         moved to ``records/corrupt/`` and recomputed; stale ones raise
         :class:`StaleRecordError`, or with ``recompute_stale`` go to ``records/stale/``.
         """

@@ -275,9 +275,10 @@ def _record(task: F.Task, method: str, r: dict) -> dict:
 def _settings(args, seeds, meths: dict) -> dict:
     """What every record of a run depends on besides its family, method name and seed.
 
-    It holds each method's full configuration and the package version, so that a resume
-    never reuses the records of another default (a method's settings changed by an upgrade
-    or an edit) under the same method name.
+    It holds each method's full configuration, the package version and the results revision
+    (``common.RESULTS_REVISION``), so that a resume never reuses the records of another
+    default (a method's settings changed by an upgrade or an edit, or the same settings that
+    the code now turns into other numbers) under the same method name.
     """
     settings = {"split": args.split, "seeds": seeds, "samples": args.samples, "steps": args.steps}
     if getattr(args, "noise", None) is not None:
@@ -285,6 +286,7 @@ def _settings(args, seeds, meths: dict) -> dict:
     if getattr(args, "white", False):
         settings["white"] = True
     settings["version"] = common._version()
+    settings["results_revision"] = common.RESULTS_REVISION
     settings["methods"] = {k: common.method_settings(m) for k, m in meths.items()}
     return settings
 
