@@ -101,6 +101,29 @@ def test_smoothing_basis_has_the_kernel_covariance():
     np.testing.assert_allclose(np.cov(eps.T), k @ k.T, atol=0.03)  # Monte Carlo, 40000 draws
 
 
+def test_the_default_smooth_draw_has_the_kernel_covariance_and_independent_rows():
+    """The library's own draw (hash normals, Karhunen-Loève form), every sample smooth: the
+    covariance along the horizon is K Kᵀ and samples, their partners of the hash's Box-Muller
+    pairs (n and n + N/2, which read the two halves of the same pairs) and the coordinates are
+    uncorrelated, all to Monte-Carlo error (120 keys x 350 samples x 70 steps x 2)."""
+    import jax
+
+    n, h, d = 350, 70, 2
+    method = ebmbd.EBMBD(num_samples=n, num_steps=10, noise_correlation=10.0, correlated_fraction=1.0)
+    keys = jnp.stack([jax.random.PRNGKey(i) for i in range(120)])
+    e = np.asarray(jax.jit(jax.vmap(lambda key: method.draw_noise(key, (n, h, d))))(keys), np.float64)
+    x = e.reshape(-1, h, d)
+    k = _kernel(h, 10.0)
+    cov = np.einsum("sti,sui->tu", x, x) / (x.shape[0] * d)
+    np.testing.assert_allclose(cov, k @ k.T, atol=0.035)  # standard error about 0.005
+    half = n // 2
+    pairs = np.einsum("ksti,ksui->tu", e[:, :half], e[:, half:]) / (e.shape[0] * half * d)
+    neighbours = np.einsum("ksti,ksui->tu", e[:, :-1], e[:, 1:]) / (e.shape[0] * (n - 1) * d)
+    coords = np.einsum("st,su->tu", x[:, :, 0], x[:, :, 1]) / x.shape[0]
+    for name, c in (("partner rows", pairs), ("neighbouring rows", neighbours), ("coordinates", coords)):
+        assert np.abs(c).max() < 0.035, f"{name} correlated: {np.abs(c).max():.3f}"
+
+
 def test_half_smooth_noise_smooths_every_other_sample():
     """Samples 1, 3, 5, ... get A w (w the sample's first r white draws along the horizon,
     A the kernel covariance's leading eigenvectors scaled); 0, 2, ... white."""
