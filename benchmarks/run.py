@@ -41,6 +41,7 @@ import numpy as np
 import ebmbd
 from ebmbd.barriers import barrier_cost
 from ebmbd.envs import obstacles2d
+from ebmbd.experiments.suite import with_white
 from ebmbd.methods.mbd import masked_softmax
 from ebmbd.noise import standard_normal
 from ebmbd.solver import _keys, run
@@ -78,7 +79,7 @@ def bench_2d(out: dict) -> None:
         (
             "exact circles, the default EBMBD, white noise only",
             obstacles2d.problem(),
-            dataclasses.replace(default, noise_correlation=0.0, correlated_fraction=1.0),
+            with_white(default),
         ),
         ("SDF grid h=0.02", obstacles2d.problem(sdf_resolution=0.02), threefry),
         ("exact circles, noise='hash'", obstacles2d.problem(), fast),

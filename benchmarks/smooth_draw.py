@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import ebmbd
-from ebmbd.methods.mbd import smooth_rows, smoothing_basis
+from ebmbd.methods.mbd import smooth_rows, smoothing_basis, smoothing_kernel
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _timing import best_time  # noqa: E402
@@ -52,38 +52,33 @@ def main() -> None:
     keys = jnp.stack([jax.random.PRNGKey(i) for i in range(a.seeds)])
     half = jnp.full((a.seeds,), 0.5, jnp.float32)
 
-    t = np.arange(h, dtype=np.float64)
-    k = np.exp(-((t[:, None] - t[None, :]) ** 2) / (2.0 * a.length**2))
-    k /= np.sqrt((k * k).sum(axis=1, keepdims=True))
+    k = smoothing_kernel(h, a.length)
     basis = smoothing_basis(h, a.length)
     covariance_error = float(np.max(np.abs(basis @ basis.T - k @ k.T)))
-    kernel = jnp.asarray(k, jnp.float32)
-
-    def full_kernel(key, f):
-        z = white.draw_noise(key, (n, h, d))
-        smooth = jnp.einsum("tj,njd->ntd", kernel, z)
-        return jnp.where(smooth_rows(n, f)[:, None, None], smooth, z)
-
     r = basis.shape[1]
+    kernel = jnp.asarray(k, jnp.float32)
     a32 = jnp.asarray(basis, jnp.float32)
     kron = jnp.asarray(np.kron(basis.T, np.eye(d)), jnp.float32)  # (r d, H d)
 
-    def broadcast_sum(key, f):
-        z = white.draw_noise(key, (n, h, d))
-        smooth = jnp.sum(a32[None, :, :, None] * z[:, None, :r, :], axis=2)
-        return jnp.where(smooth_rows(n, f)[:, None, None], smooth, z)
+    def mixture(smooth):
+        """A draw: white normals z, the rows ``smooth_rows`` picks replaced by ``smooth(z)``."""
 
-    def kron_gemm(key, f):
-        z = white.draw_noise(key, (n, h, d))
-        smooth = (z[:, :r, :].reshape(n, r * d) @ kron).reshape(n, h, d)
-        return jnp.where(smooth_rows(n, f)[:, None, None], smooth, z)
+        def draw(key, f):
+            z = white.draw_noise(key, (n, h, d))
+            return jnp.where(smooth_rows(n, f)[:, None, None], smooth(z), z)
+
+        return draw
 
     draws = {
         "white": lambda key, f: white.draw_noise(key, (n, h, d)),
         f"mixture (library, r = {r})": lambda key, f: mix.draw_noise(key, (n, h, d), f),
-        "mixture, kernel K z": full_kernel,
-        "A w as broadcast and sum": broadcast_sum,
-        "A w as one GEMM, kron(Aᵀ, I)": kron_gemm,
+        "mixture, kernel K z": mixture(lambda z: jnp.einsum("tj,njd->ntd", kernel, z)),
+        "A w as broadcast and sum": mixture(
+            lambda z: jnp.sum(a32[None, :, :, None] * z[:, None, :r, :], axis=2)
+        ),
+        "A w as one GEMM, kron(Aᵀ, I)": mixture(
+            lambda z: (z[:, :r, :].reshape(n, r * d) @ kron).reshape(n, h, d)
+        ),
     }
     print(
         f"noise draw, {a.seeds} seeds x {n} x {h} x {d}, {jax.devices()[0]}, best of {a.repeats}; "

@@ -286,17 +286,22 @@ def spread_weights(cost: jnp.ndarray, extra: jnp.ndarray, valid: jnp.ndarray, qu
     return masked_softmax(logits, valid & jnp.isfinite(logits))
 
 
-@functools.lru_cache(maxsize=64)
-def smoothing_basis(horizon: int, length: float) -> np.ndarray:
-    """A (H, r) with A Aᵀ = K Kᵀ to truncation, K the unit-row-norm Gaussian kernel of ℓ = ``length``.
-
-    K_tj ∝ exp(-(t - j)² / (2 ℓ²)), each row of unit norm; A = U_r Λ_r^½ from the eigen-
-    decomposition K Kᵀ = U Λ Uᵀ (float64), keeping the r eigenvalues above 1e-6 of the largest
-    (r = 10 at H = 70, ℓ = 10; every entry of A Aᵀ within 3e-6 of K Kᵀ's for H <= 300, ℓ <= 30).
-    """
+def smoothing_kernel(horizon: int, length: float) -> np.ndarray:
+    """K (H, H), float64: K_tj ∝ exp(-(t - j)² / (2 ℓ²)), ℓ = ``length``, each row of unit norm."""
     t = np.arange(horizon, dtype=np.float64)
     k = np.exp(-((t[:, None] - t[None, :]) ** 2) / (2.0 * length**2))
-    k /= np.sqrt(np.sum(k * k, axis=1, keepdims=True))
+    return k / np.sqrt(np.sum(k * k, axis=1, keepdims=True))
+
+
+@functools.lru_cache(maxsize=64)
+def smoothing_basis(horizon: int, length: float) -> np.ndarray:
+    """A (H, r) with A Aᵀ = K Kᵀ to truncation, K = :func:`smoothing_kernel` (``horizon``, ``length``).
+
+    A = U_r Λ_r^½ from the eigendecomposition K Kᵀ = U Λ Uᵀ (float64), keeping the r eigenvalues
+    above 1e-6 of the largest (r = 10 at H = 70, ℓ = 10; every entry of A Aᵀ within 3e-6 of
+    K Kᵀ's for H <= 300, ℓ <= 30).
+    """
+    k = smoothing_kernel(horizon, length)
     lam, vec = np.linalg.eigh(k @ k.T)
     lam, vec = lam[::-1], vec[:, ::-1]
     r = int(np.sum(lam > lam[0] * 1e-6))
