@@ -211,11 +211,11 @@ def test_adaptive_mixture_solves_and_keeps_the_fraction_in_range():
     from ebmbd.solver import step_fn
 
     m = ebmbd.EBMBD(num_samples=16, num_steps=6, noise_correlation=10.0, correlated_fraction="adaptive")
-    r = ebmbd.solve(obstacles2d.problem(), m, seed=0)
-    assert r.decision.shape == tuple(obstacles2d.problem().decision_shape)
-    assert np.all(np.isfinite(r.decision))
     problem = obstacles2d.problem()
     shape = tuple(problem.decision_shape)
+    r = ebmbd.solve(problem, m, seed=0)
+    assert r.decision.shape == shape
+    assert np.all(np.isfinite(r.decision))
     body = step_fn(problem, m, 0)
     init = (
         m.init(shape, jax.random.PRNGKey(1)),
