@@ -13,6 +13,7 @@ nav:
       - Adaptive barrier: adaptive.md
       - Speed: speed.md
       - Generalisation suite: suite.md
+      - How the default was chosen: suite-studies.md
       - Your own MuJoCo robot: mujoco.md
       - Closed loop (MPC): mpc.md
       - Reliability: reliability.md

@@ -2,7 +2,7 @@
 
 ``EBMBD(noise_correlation=10.0, correlated_fraction=0.5)`` draws half its samples with noise
 smoothed over ℓ steps and half white; on the suite it finds the side gap of the narrow point
-mass's wall and loses arrival on the cluttered unicycle (docs/suite.md). Here the fraction f of
+mass's wall and loses arrival on the cluttered unicycle (docs/suite-studies.md). Here the fraction f of
 smooth samples is part of the method's state and follows what the samples show: after each step
 f is moved towards the share of the step's weight that the smooth samples carry,
 

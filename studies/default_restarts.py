@@ -1,7 +1,7 @@
 """Sequential restarts within the budget: k runs of S / k steps, the cheapest feasible plan kept.
 
 ``EBMBD(chains=C)`` splits the samples of each step between C independent reverse processes
-(restarts in parallel, ``docs/suite.md``). This probe splits the steps instead: the default
+(restarts in parallel, ``docs/suite-studies.md``). This probe splits the steps instead: the default
 ``EBMBD(num_samples=350, num_steps=S / k)`` is solved k times per task from independent solver
 seeds (task seed + 100000 i), and the feasible plan of lowest cost J is returned, so that k
 runs spend the evaluations of one run of S steps. Printed per k: each run's arrived %, the
