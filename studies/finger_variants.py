@@ -22,6 +22,7 @@ import numpy as np
 import ebmbd
 from ebmbd.envs import robots
 from ebmbd.envs.mujoco_problem import geom_distances
+from ebmbd.experiments import suite
 
 
 def main() -> None:
@@ -41,12 +42,7 @@ def main() -> None:
     seeds = range(a.first_seed, a.first_seed + a.seeds)
     r = ebmbd.solve_batch(
         p,
-        ebmbd.EBMBD(
-            num_samples=a.samples,
-            num_steps=a.steps,
-            noise=a.noise,
-            noise_correlation=0.0 if a.white else None,
-        ),
+        suite.with_white(ebmbd.EBMBD(num_samples=a.samples, num_steps=a.steps, noise=a.noise), a.white),
         seeds=seeds,
     )
     wall = time.perf_counter() - t0

@@ -53,7 +53,7 @@ def main() -> None:
     p.add_argument("--mix", action="store_true", help="the default as it is (white and smooth noise)")
     a = p.parse_args()
     seeds = F.split_seeds("test", a.seeds)
-    method = ebmbd.EBMBD(num_samples=350, num_steps=100, noise_correlation=None if a.mix else 0.0)
+    method = suite.with_white(ebmbd.EBMBD(num_samples=350, num_steps=100), not a.mix)
     rows = {}
     t0 = time.perf_counter()
     for name, (cs, gs) in SCALES.items():
